@@ -1,0 +1,183 @@
+"""The ``marvo`` command. Parses arguments and calls one function per subcommand; holds no logic.
+
+Each subcommand names its handler as ``"module:function"``; the handler is imported lazily (so
+``marvo --help`` stays fast) and called with the parsed options as keyword arguments. A ``MarvoError``
+becomes a one-line message on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from marvo.errors import MarvoError
+
+
+def _resolution(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w <= 0 or h <= 0:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"resolution {text!r} is not WxH with positive integers, e.g. 640x480")
+    return w, h
+
+
+def _intrinsics(text: str) -> tuple[float, float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 4:
+        raise argparse.ArgumentTypeError(f"intrinsics {text!r} is not fx,fy,cx,cy (four numbers)")
+    return vals  # type: ignore[return-value]
+
+
+def _handler(sub: argparse.ArgumentParser, target: str) -> None:
+    sub.set_defaults(_handler=target)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="marvo", description="MARVO underwater visual-inertial-barometric odometry")
+    p.add_argument("--version", action="version", version="marvo 0.1.0")
+    cmd = p.add_subparsers(dest="command", metavar="COMMAND")
+
+    # demo
+    s = cmd.add_parser("demo", help="the whole pipeline on a generated dive, with a report")
+    s.add_argument("--out", default="demo_out", help="output folder (default demo_out)")
+    s.add_argument("--seconds", type=float, default=20.0, help="length of the generated dive")
+    s.add_argument("--seed", type=int, default=0)
+    _handler(s, "marvo.eval.demo:run_demo")
+
+    # synth
+    synth = cmd.add_parser("synth", help="synthetic underwater data").add_subparsers(dest="synth_command", metavar="KIND")
+    s = synth.add_parser("dive", help="simulate a dive: camera, depth, water fields, IMU, pressure, ground truth")
+    s.add_argument("out", help="output sequence folder")
+    s.add_argument("--seconds", type=float, default=30.0)
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--water", default="3C", help="Jerlov type: I IA IB II III 1C 3C 5C 7C 9C")
+    s.add_argument("--trajectory", choices=["survey", "transect", "loop"], default="survey")
+    s.add_argument("--resolution", type=_resolution, default=(640, 480), help="WxH (default 640x480)")
+    s.add_argument("--rate", type=float, default=10.0, help="camera rate in Hz (default 10)")
+    s.add_argument("--camera", choices=["down", "forward"], default="down")
+    _handler(s, "marvo.sim.dive:synth_dive")
+    s = synth.add_parser("underwater", help="turn in-air RGB-D frames into underwater frames (SyreaNet-style)")
+    s.add_argument("input", help="TUM RGB-D folder, or a folder with color/ (or rgb/) and depth/")
+    s.add_argument("out")
+    s.add_argument("--water", default=None, help="Jerlov type (default: sampled per frame)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--depth-scale", type=float, default=None, help="depth units per metre (TUM: 5000)")
+    s.add_argument("--intrinsics", type=_intrinsics, default=None, help="fx,fy,cx,cy")
+    _handler(s, "marvo.sim.syreanet:synth_underwater")
+
+    # match
+    s = cmd.add_parser("match", help="match two images, or a list of pairs")
+    s.add_argument("image0", nargs="?")
+    s.add_argument("image1", nargs="?")
+    s.add_argument("--pairs", default=None, help="text file with lines 'img0 img1'")
+    s.add_argument("--out", required=True, help="M.npz for one pair, a folder with --pairs")
+    s.add_argument("--matcher", default=None, help="matcher name (default: marvo)")
+    s.add_argument("--viz", default=None, help="draw the matches to this PNG")
+    _handler(s, "marvo.matching.cli_entry:match_command")
+
+    # run
+    s = cmd.add_parser("run", help="visual-inertial-barometric odometry on a sequence")
+    s.add_argument("sequence")
+    s.add_argument("--out", required=True)
+    s.add_argument("--matcher", default=None)
+    s.add_argument("--no-imu", action="store_true")
+    s.add_argument("--no-pressure", action="store_true")
+    s.add_argument("--no-pgo", action="store_true")
+    s.add_argument("--viz", action="store_true")
+    _handler(s, "marvo.odometry.pipeline:run_command")
+
+    # eval
+    s = cmd.add_parser("eval", help="ATE / RPE / drift of a trajectory against ground truth")
+    s.add_argument("estimate", help="TUM trajectory")
+    s.add_argument("groundtruth", help="TUM trajectory or a sequence folder with ground truth")
+    s.add_argument("--align", choices=["se3", "sim3"], default="se3")
+    s.add_argument("--json", default=None)
+    _handler(s, "marvo.eval.trajectory:eval_command")
+
+    # pgo
+    pgo = cmd.add_parser("pgo", help="pose-graph optimisation").add_subparsers(dest="pgo_command", metavar="ACTION")
+    s = pgo.add_parser("optimize", help="optimise a g2o or TORO pose graph")
+    s.add_argument("input")
+    s.add_argument("--out", required=True)
+    s.add_argument("--method", default="default", help="gn lm lago+lm shonan+lm rl+lm default")
+    _handler(s, "marvo.pgo.optimize:optimize_command")
+
+    # train
+    train = cmd.add_parser("train", help="train the matcher or the PGO agent").add_subparsers(dest="train_command", metavar="WHAT")
+    s = train.add_parser("matcher")
+    s.add_argument("--model", default="marvo", help="marvo, marvo-nophys or loftr")
+    s.add_argument("--preset", default="small", help="tiny, small or full")
+    s.add_argument("--out", default="runs/matcher")
+    s.add_argument("--steps", type=int, default=None)
+    s.add_argument("--resume", action="store_true")
+    s.add_argument("--devices", default="auto")
+    s.add_argument("--num-nodes", type=int, default=1)
+    s.add_argument("--stage", choices=["pretrain", "finetune"], default="pretrain")
+    s.add_argument("--init", default=None, help="checkpoint to start from (fine-tuning)")
+    s.add_argument("--rgbd", action="append", default=[], help="RGB-D folder to add to the training pairs")
+    s.add_argument("--seed", type=int, default=0)
+    _handler(s, "marvo.matching.train:train_command")
+    s = train.add_parser("pgo")
+    s.add_argument("--out", default="runs/pgo")
+    s.add_argument("--steps", type=int, default=None)
+    s.add_argument("--beta", type=float, default=0.5)
+    s.add_argument("--resume", action="store_true")
+    s.add_argument("--seed", type=int, default=0)
+    _handler(s, "marvo.pgo.train:train_command")
+
+    # vocabulary for the ORB-SLAM3 baseline
+    s = cmd.add_parser("vocab", help="build a DBoW2 ORB vocabulary (ORBvoc.txt) from frames")
+    s.add_argument("frames", nargs="+", help="image folders or sequence folders")
+    s.add_argument("--out", required=True)
+    s.add_argument("--k", type=int, default=10)
+    s.add_argument("--levels", type=int, default=4)
+    _handler(s, "marvo.eval.vocabulary:vocab_command")
+
+    # bench
+    s = cmd.add_parser("bench", help="benchmarks (results go to BENCHMARKS.md)")
+    s.add_argument("what", choices=["synth", "matching", "vo", "pgo"])
+    s.add_argument("--quick", action="store_true")
+    s.add_argument("--json", default=None)
+    s.add_argument("--no-write", action="store_true", help="do not update BENCHMARKS.md")
+    s.set_defaults(_handler="bench")
+    return p
+
+
+_BENCH = {
+    "synth": "marvo.sim.bench:bench_synth",
+    "matching": "marvo.eval.bench_matching:bench_matching",
+    "vo": "marvo.eval.bench_vo:bench_vo",
+    "pgo": "marvo.pgo.bench:bench_pgo",
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    kwargs = {k: v for k, v in vars(args).items() if not k.startswith("_") and not k.endswith("command")}
+    target = getattr(args, "_handler", None)
+    if target is None:
+        parser.print_help()
+        return 2
+    if target == "bench":
+        target = _BENCH[kwargs.pop("what")]
+    module, func = target.split(":")
+    try:
+        fn = getattr(importlib.import_module(module), func)
+        rc = fn(**kwargs)
+    except MarvoError as e:
+        print(f"marvo: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("marvo: interrupted; outputs written so far are complete", file=sys.stderr)
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,61 @@
+"""Atomic writers: write to a temporary file beside the target, then rename, so an interrupted run never
+leaves a half-written output."""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import IO, Iterator
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike, mode: str = "w", **kwargs) -> Iterator[IO]:
+    """Open a temporary file next to ``path``; on clean exit fsync and rename it onto ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, mode, **kwargs) as f:
+            yield f
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    with atomic_open(path, "w") as f:
+        f.write(text)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    with atomic_open(path, "wb") as f:
+        f.write(data)
+
+
+def atomic_save_npz(path: str | os.PathLike, compressed: bool = True, **arrays: np.ndarray) -> None:
+    """``np.savez`` through a temp file (the target keeps its exact name, no '.npz' appended twice)."""
+    with atomic_open(path, "wb") as f:
+        (np.savez_compressed if compressed else np.savez)(f, **arrays)
+
+
+def atomic_imwrite(path: str | os.PathLike, image: np.ndarray) -> None:
+    """Write an image (RGB order for 3-channel arrays; 8- or 16-bit) atomically, format from the suffix."""
+    import cv2
+
+    path = Path(path)
+    img = image
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = img[:, :, ::-1]
+    ok, buf = cv2.imencode(path.suffix or ".png", np.ascontiguousarray(img))
+    if not ok:
+        from marvo.errors import MarvoError
+
+        raise MarvoError(f"{path}: could not encode image of shape {image.shape} dtype {image.dtype}")
+    atomic_write_bytes(path, buf.tobytes())
