@@ -1,0 +1,129 @@
+"""IMU side of the back end: GTSAM preintegration parameters, static initialisation, preintegration.
+
+World frame: z up, gravity ``(0, 0, -g)``; a resting accelerometer therefore reads ``+g`` along the body's
+up axis (specific force).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from marvo.errors import MarvoError
+
+
+@dataclass
+class ImuNoise:
+    """Continuous-time noise densities and bias random walks of imu0/sensor.yaml (Kalibr/EuRoC units)."""
+
+    gyro_noise: float  # rad/s/sqrt(Hz)
+    gyro_walk: float  # rad/s^2/sqrt(Hz)
+    accel_noise: float  # m/s^2/sqrt(Hz)
+    accel_walk: float  # m/s^3/sqrt(Hz)
+    rate_hz: float
+    T_BS: np.ndarray  # (4,4) body <- imu
+
+    def validate(self, where: str) -> None:
+        vals = [self.gyro_noise, self.gyro_walk, self.accel_noise, self.accel_walk, self.rate_hz]
+        if not all(np.isfinite(v) and v > 0 for v in vals):
+            raise MarvoError(f"{where}: IMU noise densities, random walks and rate_hz must be positive numbers; fix imu0/sensor.yaml")
+
+
+def preintegration_params(noise: ImuNoise, gravity: float = 9.81) -> gtsam.PreintegrationCombinedParams:
+    """GTSAM combined-IMU parameters (z-up gravity) with the sensor's noise densities."""
+    p = gtsam.PreintegrationCombinedParams.MakeSharedU(gravity)
+    p.setGyroscopeCovariance(noise.gyro_noise**2 * np.eye(3))
+    p.setAccelerometerCovariance(noise.accel_noise**2 * np.eye(3))
+    # integration error stands for unmodelled timing jitter; small but keeps the covariance positive
+    p.setIntegrationCovariance(1e-7 * np.eye(3))
+    p.setBiasOmegaCovariance(noise.gyro_walk**2 * np.eye(3))
+    p.setBiasAccCovariance(noise.accel_walk**2 * np.eye(3))
+    if not np.allclose(noise.T_BS, np.eye(4)):
+        p.setBodyPSensor(gtsam.Pose3(noise.T_BS))
+    return p
+
+
+@dataclass
+class StaticInit:
+    """Initial attitude and biases from a low-motion IMU window."""
+
+    R_wb: np.ndarray  # (3,3) body -> world with world z up, yaw 0
+    gyro_bias: np.ndarray  # (3,)
+    gravity: float  # measured |specific force|, m/s^2
+    low_motion: bool  # False when no window was still enough: the init is then a best guess
+    window: tuple[float, float]  # seconds
+
+
+def rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit direction a onto unit direction b."""
+    a = a / np.linalg.norm(a)
+    b = b / np.linalg.norm(b)
+    v = np.cross(a, b)
+    c = float(np.dot(a, b))
+    if c < -1.0 + 1e-9:
+        axis = np.cross(a, [1.0, 0.0, 0.0])
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.cross(a, [0.0, 1.0, 0.0])
+        axis /= np.linalg.norm(axis)
+        return 2.0 * np.outer(axis, axis) - np.eye(3)
+    V = np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    return np.eye(3) + V + V @ V / (1.0 + c)
+
+
+def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1.0, search_s: float = 5.0,
+                          R_bi: np.ndarray | None = None) -> StaticInit:
+    """Gravity direction and gyro bias from the stillest ``window_s`` of IMU in the first ``search_s``.
+
+    ``imu`` is (N, 7): t_ns, w (rad/s), a (m/s^2) in the IMU frame; ``R_bi`` rotates IMU into body axes.
+    Stillness is the spread of the accelerometer norm and of the gyro; the window with the least wins.
+    """
+    t = imu[:, 0] * 1e-9
+    sel = (t >= t_start_s - window_s) & (t <= t_start_s + search_s)
+    if sel.sum() < 10:
+        sel = np.ones(len(t), bool)
+    t, w, a = t[sel], imu[sel, 1:4], imu[sel, 4:7]
+    if R_bi is not None:
+        w, a = w @ R_bi.T, a @ R_bi.T
+    rate = max(1.0, (len(t) - 1) / max(t[-1] - t[0], 1e-9))
+    n = max(5, min(len(t), int(round(window_s * rate))))
+    best = None
+    for start in range(0, len(t) - n + 1, max(1, n // 4)):
+        aw, ww = a[start:start + n], w[start:start + n]
+        score = float(np.std(np.linalg.norm(aw, axis=1)) + np.linalg.norm(np.std(ww, axis=0)) * 9.81)
+        if best is None or score < best[0]:
+            best = (score, start)
+    score, start = best
+    aw, ww = a[start:start + n], w[start:start + n]
+    f = aw.mean(axis=0)
+    g = float(np.linalg.norm(f))
+    if not 5.0 < g < 15.0:
+        raise MarvoError(f"imu0/data.csv: mean accelerometer norm {g:.2f} m/s^2 is not gravity; check the units (m/s^2) and column order (w then a)")
+    R_wb = rotation_aligning(f / g, np.array([0.0, 0.0, 1.0]))
+    # remove yaw so the first heading is the world x axis (the yaw is unobservable anyway)
+    yaw = np.arctan2(R_wb[1, 0], R_wb[0, 0])
+    cz, sz = np.cos(-yaw), np.sin(-yaw)
+    R_wb = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]]) @ R_wb
+    # 0.05 m/s^2 accel-norm spread and 0.01 rad/s gyro spread are what a hovering vehicle shows
+    low_motion = score < 0.15
+    return StaticInit(R_wb=R_wb, gyro_bias=ww.mean(axis=0), gravity=g, low_motion=low_motion,
+                      window=(float(t[start]), float(t[start + n - 1])))
+
+
+def preintegrate(pim: gtsam.PreintegratedCombinedMeasurements, imu: np.ndarray, t0_s: float, t1_s: float) -> float:
+    """Integrate the IMU between t0 and t1 (seconds) into ``pim``; returns the longest interval used.
+
+    Each sample is held until the next one (zero-order hold), intervals clipped to [t0, t1]. A gap in the
+    log is integrated all the same (the preintegrated covariance grows with dt), so the state is carried
+    across it; the caller warns when the returned interval is long.
+    """
+    t = imu[:, 0] * 1e-9
+    inside = np.flatnonzero((t > t0_s) & (t < t1_s))
+    bounds = np.concatenate([[t0_s], t[inside], [t1_s]])
+    first = max(int(np.searchsorted(t, t0_s, side="right")) - 1, 0)
+    rows = np.concatenate([[first], inside]).astype(int)
+    dts = np.diff(bounds)
+    for row, dt in zip(rows, dts):
+        if dt > 0:
+            pim.integrateMeasurement(imu[row, 4:7], imu[row, 1:4], float(dt))
+    return float(dts.max()) if len(dts) else 0.0

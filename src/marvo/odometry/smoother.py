@@ -1,0 +1,280 @@
+"""The fixed-lag smoother over keyframe states: GTSAM ``IncrementalFixedLagSmoother`` with QR.
+
+Keyframe k has the keys X(k) body pose, and with an IMU V(k) velocity and B(k) biases; each visual
+constraint c adds its log-baseline S(c). Every key gets a timestamp (the keyframe time) and at least one
+factor, the two things the smoother needs to marginalise cleanly. QR instead of Cholesky because slow
+motion makes the information matrix nearly singular and Cholesky then throws "indeterminant system".
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import gtsam
+import numpy as np
+
+from marvo.odometry.factors import depth_factor, huber, rotation_factor, scale_ratio_factor, visual_factor
+
+log = logging.getLogger(__name__)
+
+
+def X(k: int) -> int:
+    return gtsam.symbol("x", k)
+
+
+def V(k: int) -> int:
+    return gtsam.symbol("v", k)
+
+
+def B(k: int) -> int:
+    return gtsam.symbol("b", k)
+
+
+def S(c: int) -> int:
+    return gtsam.symbol("s", c)
+
+
+@dataclass
+class VisualConstraint:
+    """One essential-matrix relative pose between keyframes i (older) and j, in camera axes.
+
+    ``R_ij`` is camera j's rotation in camera i, ``u_ij`` the unit direction from camera i to camera j in
+    camera i. ``sigma_rot`` (rad) and ``sigma_dir`` (rad, direction error) already include the adaptive
+    covariance scale. ``use_direction`` is False when the parallax was too low for a direction.
+    ``log_ratio`` (with ``ratio_sigma``) is log(s_ij / s_hi) against the previous constraint into i, from
+    triangulated points, or None.
+    """
+
+    kf_i: int
+    kf_j: int
+    R_ij: np.ndarray
+    u_ij: np.ndarray
+    sigma_rot: float
+    sigma_dir: float
+    use_direction: bool = True
+    log_ratio: float | None = None
+    ratio_sigma: float = 0.1
+    previous_constraint: int | None = None
+
+
+@dataclass
+class KeyframeEstimate:
+    t: float
+    pose: gtsam.Pose3  # body in world
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    bias: gtsam.imuBias.ConstantBias = field(default_factory=gtsam.imuBias.ConstantBias)
+
+
+@dataclass
+class SmootherConfig:
+    """Window and prior settings; sigmas are one standard deviation."""
+
+    lag_s: float = 5.0
+    prior_rot_sigma: float = 1e-3  # rad: the first attitude is fixed by the gravity initialisation
+    prior_pos_sigma: float = 1e-3  # m: the first position defines the world origin
+    prior_vel_sigma: float = 0.5  # m/s: an AUV cruises below this
+    prior_gyro_bias_sigma: float = 2e-3  # rad/s after the static window
+    prior_accel_bias_sigma: float = 0.05  # m/s^2
+    motion_rot_sigma_per_s: float = 0.3  # rad/s, the no-IMU constant-velocity prior
+    motion_trans_sigma_per_s: float = 0.5  # m/s
+    first_scale_sigma: float = 0.05  # log-units, fixes monocular scale when there is no IMU
+    min_baseline_m: float = 0.02  # floor for the translation sigma of the visual factor
+    huber_k: float = 1.345
+    relinearize_threshold: float = 0.01
+
+
+class KeyframeSmoother:
+    """Incremental fixed-lag smoothing of keyframe states from IMU, visual and depth factors."""
+
+    def __init__(self, T_bs_cam: np.ndarray, imu_params: gtsam.PreintegrationCombinedParams | None,
+                 pressure_lever_arm: np.ndarray | None, config: SmootherConfig | None = None):
+        self.cfg = config or SmootherConfig()
+        self.T_bs = gtsam.Pose3(np.asarray(T_bs_cam, dtype=float))
+        self.imu_params = imu_params
+        self.lever = np.zeros(3) if pressure_lever_arm is None else np.asarray(pressure_lever_arm, float)
+        self.estimates: dict[int, KeyframeEstimate] = {}
+        self.update_ms: list[float] = []
+        self._scale_count = 0
+        self._constraint_key: dict[int, int] = {}
+        self._last_k: int | None = None
+        self._scale_anchored = False
+        self._smoother = self._new_smoother()
+
+    def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
+        p = gtsam.ISAM2Params()
+        p.setFactorization("QR")
+        p.setRelinearizeThreshold(self.cfg.relinearize_threshold)
+        p.relinearizeSkip = 1
+        return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, p)
+
+    @property
+    def use_imu(self) -> bool:
+        return self.imu_params is not None
+
+    def new_preintegration(self, k: int | None = None) -> gtsam.PreintegratedCombinedMeasurements:
+        """An empty preintegrator at the latest bias estimate of keyframe k (default: the last)."""
+        k = self._last_k if k is None else k
+        bias = self.estimates[k].bias if k is not None else gtsam.imuBias.ConstantBias()
+        return gtsam.PreintegratedCombinedMeasurements(self.imu_params, bias)
+
+    def _prior_factors(self, k: int, est: KeyframeEstimate, graph: gtsam.NonlinearFactorGraph,
+                       values: gtsam.Values, stamps: dict, pos_sigma: float, rot_sigma: float) -> None:
+        c = self.cfg
+        sig = np.r_[np.full(3, rot_sigma), np.full(3, pos_sigma)]
+        graph.add(gtsam.PriorFactorPose3(X(k), est.pose, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        values.insert(X(k), est.pose)
+        stamps[X(k)] = est.t
+        if self.use_imu:
+            graph.add(gtsam.PriorFactorVector(V(k), est.velocity, gtsam.noiseModel.Isotropic.Sigma(3, c.prior_vel_sigma)))
+            bias_sig = np.r_[np.full(3, c.prior_accel_bias_sigma), np.full(3, c.prior_gyro_bias_sigma)]
+            graph.add(gtsam.PriorFactorConstantBias(B(k), est.bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sig)))
+            values.insert(V(k), est.velocity)
+            values.insert(B(k), est.bias)
+            stamps[V(k)] = est.t
+            stamps[B(k)] = est.t
+
+    def initialise(self, k: int, est: KeyframeEstimate, z_meas: float | None = None, z_sigma: float = 0.05) -> None:
+        """Start the window at keyframe k with priors on its state (and a depth reading)."""
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        self._prior_factors(k, est, graph, values, stamps, self.cfg.prior_pos_sigma, self.cfg.prior_rot_sigma)
+        if z_meas is not None:
+            graph.add(self._depth(k, z_meas, z_sigma))
+        self._update(graph, values, stamps)
+        self._last_k = k
+
+    def _depth(self, k: int, z_meas: float, z_sigma: float) -> gtsam.CustomFactor:
+        base = gtsam.noiseModel.Isotropic.Sigma(1, z_sigma)
+        return depth_factor(X(k), z_meas, self.lever, huber(base, self.cfg.huber_k))
+
+    def add_keyframe(self, k: int, t: float, pim: gtsam.PreintegratedCombinedMeasurements | None,
+                     constraints: list[VisualConstraint], z_meas: float | None = None, z_sigma: float = 0.05,
+                     pose_guess: gtsam.Pose3 | None = None) -> KeyframeEstimate:
+        """Add keyframe k at time t, linked to the previous keyframe by IMU (or a motion prior) and vision."""
+        prev = self.estimates[self._last_k]
+        kp = self._last_k
+        graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        dt = max(t - prev.t, 1e-3)
+        if self.use_imu:
+            nav = pim.predict(gtsam.NavState(prev.pose, prev.velocity), prev.bias)
+            guess = nav.pose() if pose_guess is None else pose_guess
+            graph.add(gtsam.CombinedImuFactor(X(kp), V(kp), X(k), V(k), B(kp), B(k), pim))
+            values.insert(V(k), nav.velocity())
+            values.insert(B(k), prev.bias)
+            stamps[V(k)] = t
+            stamps[B(k)] = t
+        else:
+            guess = self._visual_guess(kp, dt, constraints) if pose_guess is None else pose_guess
+            # no IMU: a weak constant-velocity prior keeps every pose determined through visual gaps
+            rel = self._previous_motion(kp, dt)
+            sig = np.r_[np.full(3, self.cfg.motion_rot_sigma_per_s * dt), np.full(3, self.cfg.motion_trans_sigma_per_s * dt)]
+            graph.add(gtsam.BetweenFactorPose3(X(kp), X(k), rel, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        values.insert(X(k), guess)
+        stamps[X(k)] = t
+        for c in constraints:
+            self._add_visual(c, k, t, guess, graph, values, stamps)
+        if z_meas is not None:
+            graph.add(self._depth(k, z_meas, z_sigma))
+        try:
+            self._update(graph, values, stamps)
+        except RuntimeError as err:
+            # a degenerate update (e.g. a wrong loop of constraints) must not end the run: restart the
+            # window from the last estimate, keeping this keyframe with its IMU/motion prediction only
+            log.warning("smoother update at t=%.2f s failed (%s); restarting the window from the last estimate", t, err)
+            self._restart(k, t, prev, guess, values, z_meas, z_sigma)
+        self._last_k = k
+        return self.estimates[k]
+
+    def _add_visual(self, c: VisualConstraint, k: int, t: float, guess: gtsam.Pose3,
+                    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> None:
+        if c.kf_i not in self.estimates or c.kf_j != k:
+            return
+        if not c.use_direction:
+            noise = huber(gtsam.noiseModel.Isotropic.Sigma(3, c.sigma_rot), self.cfg.huber_k)
+            graph.add(rotation_factor(X(c.kf_i), X(k), c.R_ij, self.T_bs, noise))
+            return
+        Tci = self.estimates[c.kf_i].pose.compose(self.T_bs)
+        Tcj = guess.compose(self.T_bs)
+        baseline = float(np.linalg.norm(Tci.between(Tcj).translation()))
+        baseline = max(baseline, self.cfg.min_baseline_m)
+        key = S(self._scale_count)
+        self._constraint_key[id(c)] = key
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, c.sigma_rot), np.full(3, c.sigma_dir * baseline)])
+        graph.add(visual_factor(X(c.kf_i), X(k), key, c.R_ij, c.u_ij, self.T_bs, huber(noise, self.cfg.huber_k)))
+        values.insert(key, np.array([np.log(baseline)]))
+        stamps[key] = t
+        if not self.use_imu and not self._scale_anchored:
+            # monocular: the first baseline sets the unit of length
+            graph.add(gtsam.PriorFactorVector(key, np.array([np.log(baseline)]),
+                                              gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.first_scale_sigma)))
+            self._scale_anchored = True
+        prev_key = self._constraint_key.get(c.previous_constraint) if c.previous_constraint is not None else None
+        if c.log_ratio is not None and prev_key is not None and self._key_alive(prev_key):
+            graph.add(scale_ratio_factor(prev_key, key, c.log_ratio,
+                                         huber(gtsam.noiseModel.Isotropic.Sigma(1, c.ratio_sigma), self.cfg.huber_k)))
+        self._scale_count += 1
+
+    def _key_alive(self, key: int) -> bool:
+        return self._smoother.getLinearizationPoint().exists(key)
+
+    def constraint_key(self, c: VisualConstraint) -> int | None:
+        return self._constraint_key.get(id(c))
+
+    def _previous_motion(self, kp: int, dt: float) -> gtsam.Pose3:
+        keys = sorted(self.estimates)
+        if len(keys) < 2:
+            return gtsam.Pose3()
+        a, b = self.estimates[keys[-2]], self.estimates[keys[-1]]
+        rel = a.pose.between(b.pose)
+        frac = dt / max(b.t - a.t, 1e-3)
+        return gtsam.Pose3.Expmap(gtsam.Pose3.Logmap(rel) * min(frac, 3.0))
+
+    def _visual_guess(self, kp: int, dt: float, constraints: list[VisualConstraint]) -> gtsam.Pose3:
+        """Without IMU: the visual relative pose at the previous speed (1 m for the very first)."""
+        motion = self._previous_motion(kp, dt)
+        usable = [c for c in constraints if c.kf_i == kp and c.use_direction]
+        if not usable:
+            return self.estimates[kp].pose.compose(motion)
+        c = usable[0]
+        speed_baseline = float(np.linalg.norm(motion.translation()))
+        baseline = speed_baseline if speed_baseline > self.cfg.min_baseline_m else 1.0
+        rel_cam = gtsam.Pose3(gtsam.Rot3(c.R_ij), baseline * np.asarray(c.u_ij))
+        return self.estimates[kp].pose.compose(self.T_bs).compose(rel_cam).compose(self.T_bs.inverse())
+
+    def _update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> None:
+        t0 = time.perf_counter()
+        self._smoother.update(graph, values, stamps)
+        est = self._smoother.calculateEstimate()
+        self.update_ms.append((time.perf_counter() - t0) * 1e3)
+        self._read_back(est)
+
+    def _read_back(self, est: gtsam.Values) -> None:
+        stamps = self._smoother.timestamps()
+        for key in est.keys():
+            sym = gtsam.Symbol(key)
+            if chr(sym.chr()) != "x":
+                continue
+            k = int(sym.index())
+            e = self.estimates.get(k) or KeyframeEstimate(t=float(stamps[key]), pose=est.atPose3(key))
+            e.pose = est.atPose3(key)
+            if self.use_imu and est.exists(V(k)):
+                e.velocity = np.asarray(est.atVector(V(k)))
+                e.bias = est.atConstantBias(B(k))
+            self.estimates[k] = e
+
+    def _restart(self, k: int, t: float, prev: KeyframeEstimate, guess: gtsam.Pose3, values: gtsam.Values,
+                 z_meas: float | None, z_sigma: float) -> None:
+        self._smoother = self._new_smoother()
+        self._constraint_key.clear()
+        vel = np.asarray(values.atVector(V(k))) if self.use_imu else np.zeros(3)
+        est = KeyframeEstimate(t=t, pose=guess, velocity=vel, bias=prev.bias)
+        graph, vals, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
+        # the restarted window is anchored loosely: the pose came from a prediction, not a measurement
+        self._prior_factors(k, est, graph, vals, stamps, pos_sigma=0.5, rot_sigma=0.05)
+        if z_meas is not None:
+            graph.add(self._depth(k, z_meas, z_sigma))
+        self.estimates[k] = est
+        self._update(graph, vals, stamps)
+
+    def velocity_estimate(self, k: int) -> np.ndarray:
+        return self.estimates[k].velocity

@@ -1,0 +1,122 @@
+"""IMU initialisation and preintegration, and the smoother on an analytic noise-free dive."""
+import gtsam
+import numpy as np
+import pytest
+
+from marvo.errors import MarvoError
+from marvo.odometry.imu import ImuNoise, preintegrate, preintegration_params, static_initialisation
+from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother, SmootherConfig, VisualConstraint
+
+from odometry import synthetic as syn
+
+NOISE = ImuNoise(gyro_noise=1.7e-4, gyro_walk=2e-5, accel_noise=2e-3, accel_walk=3e-3, rate_hz=200.0, T_BS=np.eye(4))
+
+
+def _stationary_imu(R_wb, bias_g=np.zeros(3), seconds=2.0):
+    t = np.arange(0, seconds, 1 / 200.0)
+    f = R_wb.T @ np.array([0, 0, syn.GRAVITY])
+    return np.column_stack([t * 1e9, np.tile(bias_g, (len(t), 1)), np.tile(f, (len(t), 1))])
+
+
+def test_stationary_imu_reads_plus_g_up_and_init_levels_it():
+    R_wb = gtsam.Rot3.RzRyRx(0.1, -0.2, 0.7).matrix()
+    imu = _stationary_imu(R_wb, bias_g=np.array([1e-3, -2e-3, 5e-4]))
+    init = static_initialisation(imu, 0.0)
+    assert init.low_motion
+    assert init.gravity == pytest.approx(syn.GRAVITY)
+    # the estimated attitude maps the measured specific force onto world +z: "+g up"
+    np.testing.assert_allclose(init.R_wb @ imu[0, 4:7], [0, 0, syn.GRAVITY], atol=1e-9)
+    np.testing.assert_allclose(init.gyro_bias, [1e-3, -2e-3, 5e-4], atol=1e-12)
+    # roll and pitch agree with the truth (yaw is free)
+    np.testing.assert_allclose(init.R_wb[2], R_wb[2], atol=1e-9)
+
+
+def test_preintegration_of_a_stationary_imu_predicts_rest():
+    R_wb = gtsam.Rot3.RzRyRx(0.3, 0.1, -0.4).matrix()
+    imu = _stationary_imu(R_wb)
+    pim = gtsam.PreintegratedCombinedMeasurements(preintegration_params(NOISE), gtsam.imuBias.ConstantBias())
+    preintegrate(pim, imu, 0.1, 1.6)
+    start = gtsam.NavState(gtsam.Pose3(gtsam.Rot3(R_wb), np.array([1.0, 2.0, -3.0])), np.zeros(3))
+    end = pim.predict(start, gtsam.imuBias.ConstantBias())
+    np.testing.assert_allclose(np.asarray(end.position()), [1.0, 2.0, -3.0], atol=1e-9)
+    np.testing.assert_allclose(np.asarray(end.velocity()), 0.0, atol=1e-9)
+    assert pim.deltaTij() == pytest.approx(1.5)
+
+
+def test_preintegration_reports_gap_and_bad_units_raise():
+    imu = _stationary_imu(np.eye(3), seconds=3.0)
+    gapped = imu[(imu[:, 0] < 1.0e9) | (imu[:, 0] > 1.8e9)]
+    pim = gtsam.PreintegratedCombinedMeasurements(preintegration_params(NOISE), gtsam.imuBias.ConstantBias())
+    assert preintegrate(pim, gapped, 0.5, 2.5) == pytest.approx(0.81, abs=1e-6)  # 0.995 s to 1.805 s
+    bad = imu.copy()
+    bad[:, 4:7] /= 9.81  # accelerations in g, not m/s^2
+    with pytest.raises(MarvoError, match="imu0/data.csv"):
+        static_initialisation(bad, 0.0)
+
+
+def _cam_baseline(ti, tj):
+    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
+    return float(np.linalg.norm(syn.body_pose(ti).compose(Tbs).between(syn.body_pose(tj).compose(Tbs)).translation()))
+
+
+def _run_smoother(use_imu: bool, use_depth: bool, use_vision: bool, seconds=8.0, kf_dt=0.5, depth_offset=0.0,
+                  with_ratio=False):
+    imu = syn.imu_samples(0.0, seconds + 0.1)
+    params = preintegration_params(NOISE) if use_imu else None
+    sm = KeyframeSmoother(syn.T_BS_DOWN, params, np.zeros(3), SmootherConfig(lag_s=3.0))
+    t0 = 0.0
+    truth0 = syn.body_pose(t0)
+    sm.initialise(0, KeyframeEstimate(t=t0, pose=truth0, velocity=syn.velocity(t0)),
+                  z_meas=float(syn.position(t0)[2]) if use_depth else None, z_sigma=0.01)
+    times = np.arange(kf_dt, seconds + 1e-9, kf_dt)
+    prev_c = None
+    for k, t in enumerate(times, start=1):
+        pim = None
+        if use_imu:
+            pim = sm.new_preintegration()
+            preintegrate(pim, imu, times[k - 2] if k > 1 else t0, t)
+        cons = []
+        if use_vision:
+            t_prev = times[k - 2] if k > 1 else t0
+            R, u = syn.camera_relative(t_prev, t)
+            c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=R, u_ij=u, sigma_rot=1e-3, sigma_dir=1e-2)
+            if with_ratio and prev_c is not None:
+                # what the front end measures from points triangulated in both pairs
+                c.log_ratio = float(np.log(_cam_baseline(t_prev, t) / _cam_baseline(times[k - 3] if k > 2 else t0, t_prev)))
+                c.ratio_sigma = 0.01
+                c.previous_constraint = id(prev_c)
+            cons.append(c)
+            prev_c = c
+        z = float(syn.position(t)[2]) + depth_offset if use_depth else None
+        sm.add_keyframe(k, float(t), pim, cons, z_meas=z, z_sigma=0.01)
+    errs = [np.linalg.norm(np.asarray(sm.estimates[k].pose.translation()) - syn.position(t))
+            for k, t in enumerate(times, start=1)]
+    return sm, np.array(errs)
+
+
+def test_noise_free_dive_recovered_to_millimetres():
+    sm, errs = _run_smoother(use_imu=True, use_depth=True, use_vision=True)
+    assert errs.max() < 5e-3, errs
+    assert len(sm.estimates) == 17
+    assert np.percentile(sm.update_ms, 50) < 200
+
+
+def test_depth_factor_bounds_vertical_drift_without_vision():
+    """IMU alone drifts; with the depth factor the z error stays at the depth noise level."""
+    sm, _ = _run_smoother(use_imu=True, use_depth=True, use_vision=False, depth_offset=0.0)
+    z_err = [abs(float(np.asarray(e.pose.translation())[2]) - syn.position(e.t)[2]) for e in sm.estimates.values()]
+    assert max(z_err) < 0.02
+
+
+def test_monocular_with_scale_ratios_recovers_path_up_to_scale():
+    """No IMU, no depth: vision and scale ratios give the path up to one similarity transform."""
+    sm, _ = _run_smoother(use_imu=False, use_depth=False, use_vision=True, seconds=4.0, with_ratio=True)
+    est = np.array([np.asarray(sm.estimates[k].pose.translation()) for k in sorted(sm.estimates)])
+    gt = np.array([syn.position(sm.estimates[k].t) for k in sorted(sm.estimates)])
+    est_c, gt_c = est - est.mean(0), gt - gt.mean(0)
+    U, D, Vt = np.linalg.svd(gt_c.T @ est_c)
+    Sfix = np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ Sfix @ Vt
+    scale = np.trace(np.diag(D) @ Sfix) / (est_c**2).sum()
+    resid = gt_c - scale * est_c @ R.T
+    assert np.sqrt((resid**2).sum(1).mean()) < 0.01
