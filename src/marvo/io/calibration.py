@@ -1,0 +1,203 @@
+"""Sensor calibrations as EuRoC sensor.yaml files: the camera, the IMU and the pressure sensor.
+
+Every sensor carries ``T_BS``, the pose of the sensor in the body frame (``x_body = T_BS @ x_sensor``);
+the body frame is the IMU frame, as in EuRoC.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from marvo.errors import MarvoError
+from marvo.io.yamlfile import matrix_from_yaml, read_yaml, write_euroc_yaml
+
+IMU_KEYS = ("gyroscope_noise_density", "gyroscope_random_walk",
+            "accelerometer_noise_density", "accelerometer_random_walk", "rate_hz")
+PRESSURE_KEYS = ("atmospheric_pressure_pa", "water_density_kg_m3", "gravity_m_s2", "noise_pa")
+STANDARD_ATMOSPHERE_PA = 101325.0
+SEAWATER_DENSITY_KG_M3 = 1025.0
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+
+@dataclass
+class CameraCalibration:
+    """A pinhole camera: intrinsics, OpenCV distortion, image size, frame rate and its pose in the body.
+
+    ``K (3, 3)``; ``distortion (k,)`` in OpenCV order (k1, k2, p1, p2[, k3]); ``resolution (w, h)``;
+    ``T_BS (4, 4)`` camera-to-body. The camera frame is OpenCV's: x right, y down, z forward.
+    """
+
+    K: np.ndarray
+    distortion: np.ndarray
+    resolution: tuple[int, int]
+    rate_hz: float
+    T_BS: np.ndarray = field(default_factory=lambda: np.eye(4))
+    distortion_model: str = "radial-tangential"
+
+    @property
+    def fx(self) -> float:
+        return float(self.K[0, 0])
+
+    @property
+    def fy(self) -> float:
+        return float(self.K[1, 1])
+
+    @property
+    def cx(self) -> float:
+        return float(self.K[0, 2])
+
+    @property
+    def cy(self) -> float:
+        return float(self.K[1, 2])
+
+    @property
+    def width(self) -> int:
+        return int(self.resolution[0])
+
+    @property
+    def height(self) -> int:
+        return int(self.resolution[1])
+
+
+def intrinsics_to_K(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
+    """The ``(3, 3)`` pinhole matrix of ``fx, fy, cx, cy``."""
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
+def check_transform(T: np.ndarray, path: Path, key: str = "T_BS") -> np.ndarray:
+    """``T`` if it is a rigid 4x4 transform, else a ``MarvoError`` naming ``path``."""
+    R = T[:3, :3]
+    if not (np.allclose(T[3], [0, 0, 0, 1], atol=1e-6) and np.allclose(R.T @ R, np.eye(3), atol=1e-3)
+            and np.linalg.det(R) > 0):
+        raise MarvoError(f"{path}: '{key}' is not a rigid transform (rotation block orthonormal with det +1, "
+                         f"last row 0 0 0 1); fix the matrix")
+    return T
+
+
+def _transform_entry(data: dict, path: Path) -> np.ndarray:
+    if "T_BS" not in data:
+        return np.eye(4)
+    return check_transform(matrix_from_yaml(data["T_BS"], 4, 4, path, "T_BS"), path)
+
+
+def _positive_number(data: dict, key: str, path: Path) -> float:
+    try:
+        value = float(data[key])
+    except KeyError:
+        raise MarvoError(f"{path}: missing '{key}'; add it (see docs/formats.md)")
+    except (TypeError, ValueError):
+        raise MarvoError(f"{path}: '{key}' is {data[key]!r}, not a number; write a number")
+    if not np.isfinite(value) or value < 0:
+        raise MarvoError(f"{path}: '{key}' is {value}; it must be a finite non-negative number")
+    return value
+
+
+def camera_from_dict(data: dict, path: Path) -> CameraCalibration:
+    """Validate a cam0 sensor.yaml already read into ``data``."""
+    if "intrinsics" not in data:
+        raise MarvoError(f"{path}: no 'intrinsics'; add 'intrinsics: [fx, fy, cx, cy]' (pixels)")
+    try:
+        fx, fy, cx, cy = (float(v) for v in data["intrinsics"])
+    except (TypeError, ValueError):
+        raise MarvoError(f"{path}: 'intrinsics' is {data['intrinsics']!r}; write four numbers [fx, fy, cx, cy]")
+    if not all(np.isfinite([fx, fy, cx, cy])) or fx == 0 or fy == 0:
+        raise MarvoError(f"{path}: 'intrinsics' {[fx, fy, cx, cy]} has a zero or non-finite focal length")
+    try:
+        w, h = (int(v) for v in data.get("resolution", ()))
+    except (TypeError, ValueError):
+        raise MarvoError(f"{path}: 'resolution' is {data.get('resolution')!r}; write 'resolution: [width, height]'")
+    if w <= 0 or h <= 0:
+        raise MarvoError(f"{path}: 'resolution' [{w}, {h}] must be positive")
+    try:
+        coefficients = data.get("distortion_coefficients")
+        dist = np.asarray([] if coefficients is None else coefficients, dtype=np.float64).ravel()
+    except (TypeError, ValueError):
+        raise MarvoError(f"{path}: 'distortion_coefficients' must be a list of numbers (k1, k2, p1, p2[, k3])")
+    if dist.size not in (0, 4, 5, 8):
+        raise MarvoError(f"{path}: 'distortion_coefficients' has {dist.size} numbers; OpenCV takes 4, 5 or 8")
+    rate = _positive_number(data, "rate_hz", path) if "rate_hz" in data else 0.0
+    return CameraCalibration(K=intrinsics_to_K(fx, fy, cx, cy), distortion=dist, resolution=(w, h),
+                             rate_hz=rate, T_BS=_transform_entry(data, path),
+                             distortion_model=str(data.get("distortion_model", "radial-tangential")))
+
+
+def read_camera_yaml(path: str | os.PathLike) -> CameraCalibration:
+    """Read a EuRoC cam0/sensor.yaml (``intrinsics``, ``distortion_coefficients``, ``resolution``, ...)."""
+    path = Path(path)
+    return camera_from_dict(read_yaml(path), path)
+
+
+def write_camera_yaml(path: str | os.PathLike, K: np.ndarray, distortion, resolution, rate_hz: float,
+                      T_BS: np.ndarray) -> None:
+    """Write a cam0/sensor.yaml in EuRoC's keys."""
+    K = np.asarray(K, dtype=np.float64)
+    entries = {
+        "sensor_type": "camera",
+        "T_BS": np.asarray(T_BS, dtype=np.float64).reshape(4, 4),
+        "rate_hz": float(rate_hz),
+        "resolution": [int(resolution[0]), int(resolution[1])],
+        "camera_model": "pinhole",
+        "intrinsics": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
+        "distortion_model": "radial-tangential",
+        "distortion_coefficients": np.asarray(distortion if distortion is not None else [0, 0, 0, 0],
+                                              dtype=np.float64).ravel(),
+    }
+    # Validate what we are about to write with the reader's own rules, so a bad call fails here.
+    camera_from_dict({**entries, "T_BS": {"data": entries["T_BS"].ravel().tolist()}}, Path(path))
+    write_euroc_yaml(path, entries, comment="camera: intrinsics [fx, fy, cx, cy] px, T_BS camera-to-body")
+
+
+def read_imu_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read imu0/sensor.yaml: the four noise parameters, ``rate_hz`` and ``T_BS (4, 4)``.
+
+    Units (EuRoC/Kalibr, continuous time): gyroscope noise rad/s/sqrt(Hz), gyroscope random walk
+    rad/s^2/sqrt(Hz), accelerometer noise m/s^2/sqrt(Hz), accelerometer random walk m/s^3/sqrt(Hz).
+    """
+    path = Path(path)
+    data = read_yaml(path)
+    params: dict[str, Any] = {key: _positive_number(data, key, path) for key in IMU_KEYS}
+    params["T_BS"] = _transform_entry(data, path)
+    return params
+
+
+def read_pressure_yaml(path: str | os.PathLike) -> dict[str, Any]:
+    """Read pressure0/sensor.yaml: p_atm [Pa], water density [kg/m^3], g [m/s^2], noise [Pa], ``T_BS``."""
+    path = Path(path)
+    data = read_yaml(path)
+    params: dict[str, Any] = {key: _positive_number(data, key, path) for key in PRESSURE_KEYS}
+    if params["water_density_kg_m3"] <= 0 or params["gravity_m_s2"] <= 0:
+        raise MarvoError(f"{path}: 'water_density_kg_m3' and 'gravity_m_s2' must be positive")
+    if "rate_hz" in data:
+        params["rate_hz"] = _positive_number(data, "rate_hz", path)
+    params["T_BS"] = _transform_entry(data, path)
+    return params
+
+
+def _write_params_yaml(path: Path, params: dict[str, Any], keys: tuple[str, ...], sensor_type: str,
+                       comment: str) -> None:
+    missing = [k for k in keys if k not in params]
+    if missing:
+        raise MarvoError(f"{path}: parameters {missing} missing from the dict given to the writer; pass them all")
+    entries: dict[str, Any] = {"sensor_type": sensor_type}
+    entries["T_BS"] = np.asarray(params.get("T_BS", np.eye(4)), dtype=np.float64).reshape(4, 4)
+    check_transform(entries["T_BS"], path)
+    for key, value in params.items():
+        if key != "T_BS":
+            entries[key] = value
+    write_euroc_yaml(path, entries, comment=comment)
+
+
+def write_imu_yaml(path: str | os.PathLike, params: dict[str, Any]) -> None:
+    """Write imu0/sensor.yaml from a dict holding ``IMU_KEYS`` (and optionally ``T_BS``)."""
+    _write_params_yaml(Path(path), params, IMU_KEYS, "imu",
+                       "IMU: continuous-time noise densities and random walks (Kalibr units)")
+
+
+def write_pressure_yaml(path: str | os.PathLike, params: dict[str, Any]) -> None:
+    """Write pressure0/sensor.yaml from a dict holding ``PRESSURE_KEYS`` (and optionally ``T_BS``)."""
+    _write_params_yaml(Path(path), params, PRESSURE_KEYS, "pressure",
+                       "absolute pressure sensor: depth = (p - atmospheric_pressure_pa) / (rho g)")

@@ -1,0 +1,198 @@
+"""ROS1 (.bag) and ROS2 (folder with metadata.yaml) bags through ``rosbags``, into the ``Sequence`` API.
+
+Topics are found by message type unless named: an image (``sensor_msgs/Image`` or ``CompressedImage``), an
+IMU (``sensor_msgs/Imu``), a pressure (``sensor_msgs/FluidPressure``, Pa) or a depth (``std_msgs/Float64`` or
+``Float32``, metres below the surface, turned into absolute pressure with the water density), and a
+``CameraInfo``. Opening reads every message once to index the frames; images are then decoded one at a time.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from marvo.errors import MarvoError
+from marvo.io.calibration import (SEAWATER_DENSITY_KG_M3, STANDARD_ATMOSPHERE_PA, STANDARD_GRAVITY_M_S2,
+                                  CameraCalibration, intrinsics_to_K, read_camera_yaml, read_imu_yaml)
+from marvo.io.frames import Frame, FrameSource
+from marvo.io.images import check_size, convert_image
+from marvo.io.ros_messages import camera_info_intrinsics, decode_image, stamp_ns
+from marvo.io.sequence import Sequence
+from marvo.io.tables import check_timestamps_ns
+from marvo.io.units import check_absolute_pressure, check_accel_units, check_depth_positive_down
+
+IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
+IMU_TYPES = ("sensor_msgs/msg/Imu",)
+PRESSURE_TYPES = ("sensor_msgs/msg/FluidPressure",)
+DEPTH_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
+CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
+
+
+def _open_reader(path: Path):
+    from rosbags.highlevel import AnyReader, AnyReaderError
+    from rosbags.typesys import Stores, get_typestore
+
+    reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+    try:
+        reader.open()
+    except (AnyReaderError, OSError, ValueError) as exc:
+        raise MarvoError(f"{path}: unreadable bag ({exc}); pass a ROS1 .bag file or a ROS2 bag folder")
+    return reader
+
+
+def _pick_topic(reader, path: Path, given: str | None, types: tuple[str, ...], option: str,
+                avoid: str | None = None, require_name: str | None = None) -> str | None:
+    """The topic named ``given`` (checked), else the one topic of ``types`` (None if there is none)."""
+    topics = reader.topics
+    if given is not None:
+        if given not in topics:
+            raise MarvoError(f"{path}: no topic {given!r}; topics are {sorted(topics)}; fix {option}")
+        if topics[given].msgtype not in types:
+            raise MarvoError(f"{path}: topic {given!r} is {topics[given].msgtype}, {option} needs one of {types}")
+        return given
+    found = sorted(t for t, info in topics.items() if info.msgtype in types)
+    if require_name is not None:
+        found = [t for t in found if require_name in t.lower()]
+    if avoid is not None and len(found) > 1:
+        found = [t for t in found if avoid not in t.lower()] or found
+    if len(found) > 1:
+        raise MarvoError(f"{path}: several {types[0].split('/')[-1]} topics {found}; choose one with {option}")
+    return found[0] if found else None
+
+
+def _read_stream(reader, topic: str) -> Iterator[tuple[int, int, object]]:
+    """``(stamp_ns, bag_ns, message)`` of every message on ``topic``, in bag order."""
+    connections = [c for c in reader.connections if c.topic == topic]
+    for connection, bag_ns, raw in reader.messages(connections=connections):
+        msg = reader.deserialize(raw, connection.msgtype)
+        yield stamp_ns(msg, bag_ns), bag_ns, msg
+
+
+def _sorted_stream(t_ns: list[int], values: list, source: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t_ns, dtype=np.int64)
+    order = np.argsort(t, kind="stable")
+    t = t[order]
+    check_timestamps_ns(t, Path(source))
+    return t, np.asarray(values, dtype=np.float64).reshape(len(t), -1)[order]
+
+
+class BagFrameSource(FrameSource):
+    """Frames of one image topic, decoded on demand; keeps the bag open until ``close()``."""
+
+    def __init__(self, path: Path, reader, topic: str, stamps_ns: np.ndarray, bag_ns: np.ndarray):
+        order = np.argsort(stamps_ns, kind="stable")
+        self.path, self.reader, self.topic = path, reader, topic
+        self.timestamps_ns = stamps_ns[order]
+        self.bag_ns = bag_ns[order]
+        self.connections = [c for c in reader.connections if c.topic == topic]
+        self.msgtype = self.connections[0].msgtype
+        check_timestamps_ns(self.timestamps_ns, Path(f"{path}:{topic}"))
+        # When header and bag order agree (the usual case) one pass over the bag serves a whole iteration.
+        self.in_bag_order = bool(np.all(np.diff(self.bag_ns) >= 0))
+
+    def describe(self, i: int) -> str:
+        return f"{self.path}:{self.topic} frame {i} (t = {int(self.timestamps_ns[self._index(i)])} ns)"
+
+    def _load_image(self, i: int, mode: str) -> np.ndarray:
+        t = int(self.bag_ns[i])
+        for connection, _, raw in self.reader.messages(connections=self.connections, start=t, stop=t + 1):
+            msg = self.reader.deserialize(raw, connection.msgtype)
+            if stamp_ns(msg, t) == int(self.timestamps_ns[i]):
+                return convert_image(decode_image(msg, connection.msgtype, self.describe(i)), mode, self.describe(i))
+        raise MarvoError(f"{self.describe(i)}: message vanished from the bag since it was opened; reopen it")
+
+    def iter_images(self, mode: str = "native") -> Iterator[Frame]:
+        if not self.in_bag_order:
+            yield from super().iter_images(mode)
+            return
+        for i, (connection, _, raw) in enumerate(self.reader.messages(connections=self.connections)):
+            msg = self.reader.deserialize(raw, connection.msgtype)
+            img = convert_image(decode_image(msg, connection.msgtype, self.describe(i)), mode, self.describe(i))
+            check_size(img, self.expected_hw, self.describe(i), "image")
+            yield Frame(i, int(self.timestamps_ns[i]), img)
+
+    def close(self) -> None:
+        self.reader.close()
+
+
+def _camera(path: Path, reader, frames: BagFrameSource, intrinsics, camera_yaml, camera_info_topic) -> CameraCalibration:
+    first = frames._load_image(0, "native")
+    resolution = (first.shape[1], first.shape[0])
+    rate = 1e9 / float(np.median(np.diff(frames.timestamps_ns))) if len(frames) > 1 else 0.0
+    if camera_yaml is not None:
+        return read_camera_yaml(camera_yaml)
+    if intrinsics is not None:
+        values = np.asarray(intrinsics, dtype=np.float64).ravel()
+        if values.size != 4:
+            raise MarvoError(f"{path}: intrinsics {list(values)} must be four numbers fx, fy, cx, cy")
+        return CameraCalibration(intrinsics_to_K(*values), np.zeros(0), resolution, rate)
+    info_topic = _pick_topic(reader, path, camera_info_topic, CAMERA_INFO_TYPES, "camera_info_topic")
+    if info_topic is None:
+        raise MarvoError(f"{path}: no CameraInfo topic and no intrinsics; pass intrinsics=(fx, fy, cx, cy) "
+                         f"or camera_yaml=cam0 sensor.yaml")
+    _, _, msg = next(_read_stream(reader, info_topic))
+    K, dist, info_resolution = camera_info_intrinsics(msg)
+    if info_resolution != resolution:
+        raise MarvoError(f"{path}:{info_topic}: CameraInfo is {info_resolution[0]}x{info_resolution[1]}, images "
+                         f"are {resolution[0]}x{resolution[1]}; pass the matching camera_info_topic")
+    return CameraCalibration(K, dist, resolution, rate)
+
+
+def _pressure(path: Path, reader, pressure_topic, depth_topic, water_density, atmospheric_pressure):
+    p_topic = _pick_topic(reader, path, pressure_topic, PRESSURE_TYPES, "pressure_topic")
+    d_topic = None if p_topic is not None else _pick_topic(reader, path, depth_topic, DEPTH_TYPES, "depth_topic",
+                                                           require_name=None if depth_topic else "depth")
+    params = {"atmospheric_pressure_pa": float(atmospheric_pressure or STANDARD_ATMOSPHERE_PA),
+              "water_density_kg_m3": float(water_density or SEAWATER_DENSITY_KG_M3),
+              "gravity_m_s2": STANDARD_GRAVITY_M_S2, "noise_pa": 0.0, "T_BS": np.eye(4)}
+    if p_topic is not None:
+        rows = [(t, m.fluid_pressure, m.variance) for t, _, m in _read_stream(reader, p_topic)]
+        t, values = _sorted_stream([r[0] for r in rows], [r[1:] for r in rows], f"{path}:{p_topic}")
+        check_absolute_pressure(values[:, 0], f"{path}:{p_topic}")
+        if np.any(values[:, 1] > 0):
+            params["noise_pa"] = float(np.sqrt(np.median(values[values[:, 1] > 0, 1])))
+        return (t, values[:, :1]), params
+    if d_topic is not None:
+        rows = [(t, float(m.data)) for t, _, m in _read_stream(reader, d_topic)]
+        t, depth = _sorted_stream([r[0] for r in rows], [r[1] for r in rows], f"{path}:{d_topic}")
+        check_depth_positive_down(depth[:, 0], f"{path}:{d_topic}")
+        pa = params["atmospheric_pressure_pa"] + params["water_density_kg_m3"] * params["gravity_m_s2"] * depth
+        return (t, pa), params
+    return None, None
+
+
+def open_rosbag(path: Path, kind: str, image_topic=None, imu_topic=None, pressure_topic=None, depth_topic=None,
+                camera_info_topic=None, intrinsics=None, camera_yaml=None, imu_yaml=None, water_density=None,
+                atmospheric_pressure=None, **options) -> Sequence:
+    """Open a ROS1 or ROS2 bag (see the module docstring for the topics and options)."""
+    given = sorted(k for k, v in options.items() if v is not None)
+    if given:
+        raise MarvoError(f"{path}: options {given} do not apply to a rosbag; drop them")
+    reader = _open_reader(path)
+    try:
+        topic = _pick_topic(reader, path, image_topic, IMAGE_TYPES, "image_topic", avoid="depth")
+        if topic is None:
+            raise MarvoError(f"{path}: no sensor_msgs/Image or CompressedImage topic; topics are "
+                             f"{sorted(reader.topics)}")
+        index = [(t, b) for t, b, _ in _read_stream(reader, topic)]
+        frames = BagFrameSource(path, reader, topic, np.asarray([t for t, _ in index], dtype=np.int64),
+                                np.asarray([b for _, b in index], dtype=np.int64))
+        cam0 = _camera(path, reader, frames, intrinsics, camera_yaml, camera_info_topic)
+        frames.expected_hw = (cam0.height, cam0.width)
+        imu = imu_params = None
+        i_topic = _pick_topic(reader, path, imu_topic, IMU_TYPES, "imu_topic")
+        if i_topic is not None:
+            rows = [(t, (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+                         m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z))
+                    for t, _, m in _read_stream(reader, i_topic)]
+            imu = _sorted_stream([r[0] for r in rows], [r[1] for r in rows], f"{path}:{i_topic}")
+            check_accel_units(imu[1][:, 3:], f"{path}:{i_topic}")
+            imu_params = read_imu_yaml(imu_yaml) if imu_yaml is not None else None
+        pressure, pressure_params = _pressure(path, reader, pressure_topic, depth_topic, water_density,
+                                              atmospheric_pressure)
+    except BaseException:
+        reader.close()
+        raise
+    return Sequence(path, kind, cam0, frames, imu=imu, imu_params=imu_params, pressure=pressure,
+                    pressure_params=pressure_params)
