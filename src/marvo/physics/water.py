@@ -1,0 +1,169 @@
+"""The water-type library and the sampling of water parameters for the revised model (Eq. 1).
+
+Each Jerlov type (I IA IB II III 1C 3C 5C 7C 9C; coefficients from ``reference/water.md``) is read as the
+direct-signal attenuation ``beta_D`` at the reference range ``REFERENCE_RANGE_M`` = 5 m, the middle of
+typical AUV camera ranges. Its range dependence is Sea-thru's ``beta_D(z) = a exp(b z) + c exp(d z)``
+with the shape of the median Sea-thru fit over 107 real photo sets (0.61/0.155/0.09 1/m in red at
+2/7/12 m), scaled so that ``beta_D(5 m)`` equals the type's coefficient. ``sample_water`` perturbs a
+type's figures (attenuation level, range decay, backscatter, veiling-light colour and brightness,
+illumination) so that the draws over all types span the real-photo fits' 10th-90th percentiles.
+
+One draw describes one water body: draw once per sequence or per image pair and reuse it, so both views
+of a pair see the same water at the same 3D point.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marvo.errors import MarvoError
+from marvo.physics.formation import revised_formation
+from marvo.physics.sensor import add_sensor_noise, linear_to_srgb, srgb_to_linear
+
+#: Jerlov attenuation (1/m, RGB) = -ln(per-metre transmittance), UWCNN's table.
+JERLOV_TYPES: dict[str, np.ndarray] = {
+    "I": np.array([0.217, 0.040, 0.018]),
+    "IA": np.array([0.218, 0.046, 0.025]),
+    "IB": np.array([0.186, 0.051, 0.033]),
+    "II": np.array([0.223, 0.078, 0.062]),
+    "III": np.array([0.288, 0.122, 0.117]),
+    "1C": np.array([0.288, 0.122, 0.134]),
+    "3C": np.array([0.342, 0.198, 0.223]),
+    "5C": np.array([0.400, 0.315, 0.400]),
+    "7C": np.array([0.478, 0.494, 0.693]),
+    "9C": np.array([0.598, 0.777, 1.238]),
+}
+
+_GROUPS = {"I": "clear", "IA": "clear", "IB": "clear", "II": "clear", "III": "clear",
+           "1C": "coastal", "3C": "coastal", "5C": "coastal", "7C": "turbid", "9C": "turbid"}
+
+#: Range (m) at which a Jerlov coefficient is taken to equal beta_D.
+REFERENCE_RANGE_M = 5.0
+
+# Median Sea-thru fit beta_D(z) = a exp(b z) + c per channel, solved from the medians at 2, 7 and 12 m
+# (water.md); only its shape is used, normalised to 1 at the reference range.
+_MEDIAN_FIT = np.array([[1.157, -0.389, 0.0792], [0.608, -0.377, 0.0534], [0.637, -0.363, 0.0518]])
+# Jerlov red coefficients span only 0.19-0.60 1/m, the real fits 0.32-1.26 at 2 m: red varies more.
+_LEVEL_CHANNEL_SIGMA = np.array([0.55, 0.12, 0.12])
+
+# Backscatter coefficient (1/m) in green for each type: scattering grows with turbidity. Blue follows
+# green closely (scattering is nearly flat in wavelength). Red is spread over three decades in the real
+# fits (p10 0.0008, p90 0.6), largely a fitting degeneracy where B_inf red is small; it is drawn just as
+# wide but capped at RED_BACKSCATTER_CAP x green, since a red rate far above green turns mid-range haze
+# orange, which no water does.
+_BETA_B_GREEN = {"I": 0.015, "IA": 0.018, "IB": 0.022, "II": 0.03, "III": 0.045,
+                 "1C": 0.05, "3C": 0.09, "5C": 0.17, "7C": 0.3, "9C": 0.5}
+RED_BACKSCATTER_CAP = 2.5
+
+# Veiling-light hue per type (linear RGB, brightest channel 1): blue-green open ocean, green coastal,
+# green-brown turbid; scaled by a drawn brightness.
+_B_INF_HUE = {
+    "I": (0.30, 0.82, 1.00), "IA": (0.32, 0.85, 1.00), "IB": (0.35, 0.88, 1.00), "II": (0.38, 0.92, 1.00),
+    "III": (0.42, 0.96, 1.00), "1C": (0.46, 1.00, 0.95), "3C": (0.52, 1.00, 0.85), "5C": (0.58, 1.00, 0.72),
+    "7C": (0.72, 1.00, 0.55), "9C": (0.88, 0.95, 0.42),
+}
+
+
+def water_group(name: str) -> str:
+    """``"clear"`` (I..III oceanic), ``"coastal"`` (1C, 3C, 5C) or ``"turbid"`` (7C, 9C)."""
+    _check_type(name)
+    return _GROUPS[name]
+
+
+@dataclass(frozen=True)
+class WaterParams:
+    """One water body for Eq. 1.
+
+    Attributes:
+        type_name: the Jerlov type it was drawn from.
+        beta_D_coeffs: ``(3, 4)`` per channel ``(a, b, c, d)`` of ``beta_D(z) = a exp(b z) + c exp(d z)``.
+        beta_B: ``(3,)`` backscatter coefficient (1/m).
+        B_inf: ``(3,)`` veiling light, linear RGB in [0, 1].
+        W: ``(3,)`` illumination gain on the scene radiance.
+    """
+
+    type_name: str
+    beta_D_coeffs: np.ndarray
+    beta_B: np.ndarray
+    B_inf: np.ndarray
+    W: np.ndarray
+
+    def beta_D(self, rng: np.ndarray | float) -> np.ndarray:
+        """Direct-signal attenuation (1/m) at range ``rng`` (metres, any shape ``S``) -> ``S + (3,)``."""
+        z = np.asarray(rng, dtype=np.float64)[..., None]
+        a, b, c, d = (self.beta_D_coeffs[:, k] for k in range(4))
+        return a * np.exp(b * z) + c * np.exp(d * z)
+
+    def effective_beta(self, rng: np.ndarray | float) -> np.ndarray:
+        """The per-pixel ``beta`` of the simplified model (Eq. 6), the L_phys target: ``S + (3,)``.
+
+        It is the beta whose transmission ``exp(-beta z)`` equals Eq. 1's direct transmission
+        ``exp(-beta_D(z) z)`` at that range, i.e. ``beta_D(z)`` evaluated per pixel. Eq. 6 then differs from
+        Eq. 1 only in the backscatter term (it uses this beta instead of ``beta_B``) and in ``W``, which
+        Eq. 6 folds into ``J``.
+        """
+        return self.beta_D(rng)
+
+
+def sample_water(rng: np.random.Generator, water_type: str | None = None) -> WaterParams:
+    """Draw one water body around a Jerlov type's figures (``None``: draw the type uniformly first)."""
+    if water_type is None:
+        water_type = list(JERLOV_TYPES)[int(rng.integers(len(JERLOV_TYPES)))]
+    _check_type(water_type)
+    level = JERLOV_TYPES[water_type] * np.exp(rng.normal(0.0, 0.3) + rng.normal(0.0, _LEVEL_CHANNEL_SIGMA))
+    decay = _MEDIAN_FIT[:, 1] * np.exp(rng.normal(0.0, 0.2))
+    a, c = _MEDIAN_FIT[:, 0], _MEDIAN_FIT[:, 2] * np.exp(rng.normal(0.0, 0.25))
+    shape_at_ref = a * np.exp(decay * REFERENCE_RANGE_M) + c
+    coeffs = np.stack([a * level / shape_at_ref, decay, c * level / shape_at_ref, np.zeros(3)], axis=1)
+
+    scattering = _BETA_B_GREEN[water_type] * np.exp(rng.normal(0.0, 1.2))
+    red_ratio = min(RED_BACKSCATTER_CAP, float(np.exp(rng.normal(0.0, 3.3))))
+    beta_B = scattering * np.array([red_ratio, 1.0, 1.1 * np.exp(rng.normal(0.0, 0.15))])
+    hue = np.asarray(_B_INF_HUE[water_type]) * np.exp(rng.normal(0.0, 0.08, 3))
+    B_inf = np.clip(rng.uniform(0.2, 1.3) * hue, 0.0, 1.0)
+    W = rng.uniform(0.75, 1.1) * np.exp(rng.normal(0.0, 0.05, 3))
+    return WaterParams(water_type, coeffs, np.clip(beta_B, 1e-5, 5.0), B_inf, W)  # Sea-thru's bound 5
+
+
+def _check_type(name: str) -> None:
+    if name not in JERLOV_TYPES:
+        raise MarvoError(f"unknown water type {name!r}; use one of {' '.join(JERLOV_TYPES)} (Jerlov types)")
+
+
+def render_underwater(
+    rgb_air: np.ndarray,
+    rng_m: np.ndarray,
+    water: WaterParams,
+    noise_rng: np.random.Generator | None = None,
+    *,
+    srgb: bool = False,
+) -> dict[str, np.ndarray]:
+    """Render in-air RGB through Eq. 1 at metric range ``rng_m``; numpy convenience over the torch model.
+
+    Args:
+        rgb_air: ``(H, W, 3)`` float in [0, 1]; linear radiance, or sRGB-encoded when ``srgb`` is true
+            (then linearised before the model and the result re-encoded after it).
+        rng_m: ``(H, W)`` range along the ray in metres (``camera.depth_to_range``).
+        water: one ``WaterParams`` draw, reused for every frame of a sequence or pair.
+        noise_rng: draws Poisson-Gaussian sensor noise (``sensor.add_sensor_noise``) when given.
+
+    Returns:
+        dict with ``rgb (H, W, 3)`` float in [0, 1] (same encoding as the input; the caller quantises),
+        ``beta (H, W, 3)`` the simplified-model target ``water.effective_beta(range)``, ``B_inf (3,)``,
+        ``range (H, W)`` metres.
+    """
+    rgb_air = np.asarray(rgb_air, dtype=np.float64)
+    rng_m = np.asarray(rng_m, dtype=np.float64)
+    if rgb_air.ndim != 3 or rgb_air.shape[2] != 3 or rng_m.shape != rgb_air.shape[:2]:
+        raise MarvoError(f"render_underwater: rgb {rgb_air.shape} and range {rng_m.shape} must be (H, W, 3) and (H, W)")
+    linear = srgb_to_linear(rgb_air) if srgb else np.clip(rgb_air, 0.0, 1.0)
+    beta_D = water.beta_D(rng_m)
+    # float32 is ample for an image that ends as 8 or 16 bits, and twice as fast as float64
+    single = [np.asarray(a, dtype=np.float32) for a in (linear, rng_m, beta_D, water.beta_B, water.B_inf, water.W)]
+    underwater = np.clip(revised_formation(*single), 0.0, 1.0).astype(np.float64)
+    if noise_rng is not None:
+        underwater = add_sensor_noise(underwater, noise_rng)
+    if srgb:
+        underwater = linear_to_srgb(underwater)
+    return {"rgb": underwater, "beta": water.effective_beta(rng_m), "B_inf": water.B_inf.copy(), "range": rng_m}
