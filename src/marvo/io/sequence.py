@@ -16,6 +16,7 @@ from marvo.errors import MarvoError
 from marvo.io.calibration import CameraCalibration
 from marvo.io.frames import Frame, FrameSource
 from marvo.io.rotations import matrix_to_quat_wxyz, poses_to_matrices, wxyz_to_xyzw
+from marvo.io.tables import ns_to_seconds
 from marvo.io.writer import SequenceWriter
 
 __all__ = ["Sequence", "SequenceWriter", "detect_format"]
@@ -152,7 +153,7 @@ class Sequence:
         T_WB = poses_to_matrices(self.groundtruth[:, 1:4], self.groundtruth[:, 4:8])
         T_WC = T_WB @ self.cam0.T_BS
         quat = wxyz_to_xyzw(matrix_to_quat_wxyz(T_WC[:, :3, :3]))
-        return self.groundtruth_t_ns.astype(np.float64) * 1e-9, T_WC[:, :3, 3].copy(), quat
+        return ns_to_seconds(self.groundtruth_t_ns), T_WC[:, :3, 3].copy(), quat
 
     # lifetime ----------------------------------------------------------------------------------------
     def close(self) -> None:

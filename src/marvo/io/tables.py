@@ -24,6 +24,12 @@ MAX_PLAUSIBLE_SECONDS = 1e12
 MAX_PLAUSIBLE_STEP_S = 86400.0
 
 
+def ns_to_seconds(t_ns: np.ndarray) -> np.ndarray:
+    """Float64 seconds of integer ns, rounded once (whole seconds and the fraction are converted apart)."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    return (t_ns // 1_000_000_000).astype(np.float64) + (t_ns % 1_000_000_000).astype(np.float64) * 1e-9
+
+
 def check_timestamps_ns(t_ns: np.ndarray, path: Path, line_numbers: list[int] | None = None) -> None:
     """Refuse unsorted or duplicate timestamps, and integer columns that are seconds or ms in disguise."""
     if t_ns.size < 2:

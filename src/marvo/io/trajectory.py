@@ -14,8 +14,8 @@ import numpy as np
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_open
 from marvo.io.rotations import xyzw_to_wxyz
-from marvo.io.tables import (MAX_PLAUSIBLE_SECONDS, check_seconds_steps, check_timestamps_ns, parse_seconds_ns,
-                             read_timestamped_csv, write_table)
+from marvo.io.tables import (MAX_PLAUSIBLE_SECONDS, check_seconds_steps, check_timestamps_ns, ns_to_seconds,
+                             parse_seconds_ns, read_timestamped_csv, write_table)
 
 TUM_HEADER = "# timestamp tx ty tz qx qy qz qw"
 EUROC_GT_HEADER = ("#timestamp,p_RS_R_x [m],p_RS_R_y [m],p_RS_R_z [m],q_RS_w [],q_RS_x [],q_RS_y [],q_RS_z [],"
@@ -69,7 +69,7 @@ def read_tum_ns(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.nda
 def read_tum(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Read a TUM trajectory: ``(t (N,) seconds, xyz (N, 3), quat_xyzw (N, 4))``, quaternions normalised."""
     t_ns, xyz, quat = read_tum_ns(path)
-    return t_ns.astype(np.float64) * 1e-9, xyz, quat
+    return ns_to_seconds(t_ns), xyz, quat
 
 
 def write_tum(path: str | os.PathLike, t, xyz, quat_xyzw) -> None:

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from conftest import FRAME_STEP_NS, IMU_PARAMS, K, PRESSURE_PARAMS, T_BS, H, W, small_sequence_data, write_small_sequence
+from io_testdata import IMU_PARAMS, PRESSURE_PARAMS, T_BS, H, K, W
 from marvo.errors import MarvoError
 from marvo.io.rotations import quat_wxyz_to_matrix
 from marvo.io.sequence import Sequence, SequenceWriter, detect_format

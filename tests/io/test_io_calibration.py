@@ -1,0 +1,84 @@
+"""EuRoC sensor.yaml files: the %YAML:1.0 header, OpenCV matrices, round trips, bad calibrations."""
+import numpy as np
+import pytest
+
+from marvo.errors import MarvoError
+from marvo.io.calibration import (read_camera_yaml, read_imu_yaml, read_pressure_yaml, write_camera_yaml,
+                                  write_imu_yaml, write_pressure_yaml)
+from marvo.io.yamlfile import read_yaml
+
+CAMERA_YAML = """%YAML:1.0
+---
+# General sensor definitions.
+sensor_type: camera
+T_BS: !!opencv-matrix
+  cols: 4
+  rows: 4
+  dt: d
+  data: [1.0, 0.0, 0.0, 0.1,  0.0, 1.0, 0.0, 0.2,  0.0, 0.0, 1.0, 0.3,  0.0, 0.0, 0.0, 1.0]
+rate_hz: 20
+resolution: [752, 480]
+intrinsics: [458.654, 457.296, 367.215, 248.375] #fu, fv, cu, cv
+distortion_coefficients: [-0.28340811, 0.07395907, 0.00019359, 1.76187114e-05]
+"""
+
+
+def test_opencv_style_yaml_reads(tmp_path):
+    (tmp_path / "sensor.yaml").write_text(CAMERA_YAML)
+    cam = read_camera_yaml(tmp_path / "sensor.yaml")
+    assert (cam.fx, cam.fy, cam.cx, cam.cy) == (458.654, 457.296, 367.215, 248.375)
+    assert cam.resolution == (752, 480) and cam.rate_hz == 20.0
+    np.testing.assert_allclose(cam.T_BS[:3, 3], [0.1, 0.2, 0.3])
+
+
+def test_camera_yaml_round_trip(tmp_path):
+    K = np.array([[500.5, 0, 320.25], [0, 501.0, 240.125], [0, 0, 1]])
+    c, s = np.cos(0.3), np.sin(0.3)
+    T = np.array([[c, -s, 0, 0.1], [s, c, 0, -0.2], [0, 0, 1, 0.05], [0, 0, 0, 1]])
+    write_camera_yaml(tmp_path / "sensor.yaml", K, [0.1, -0.01, 0.001, 0.0005, 0.002], (640, 480), 10.0, T)
+    assert (tmp_path / "sensor.yaml").read_text().startswith("%YAML:1.0")
+    cam = read_camera_yaml(tmp_path / "sensor.yaml")
+    np.testing.assert_array_equal(cam.K, K)
+    np.testing.assert_array_equal(cam.T_BS, T)
+    np.testing.assert_array_equal(cam.distortion, [0.1, -0.01, 0.001, 0.0005, 0.002])
+    assert cam.resolution == (640, 480)
+
+
+def test_imu_and_pressure_yaml_round_trip(tmp_path):
+    imu = {"gyroscope_noise_density": 1.6968e-04, "gyroscope_random_walk": 1.9393e-05,
+           "accelerometer_noise_density": 2.0e-3, "accelerometer_random_walk": 3.0e-3, "rate_hz": 200.0}
+    write_imu_yaml(tmp_path / "imu.yaml", imu)
+    back = read_imu_yaml(tmp_path / "imu.yaml")
+    assert {k: back[k] for k in imu} == imu
+    np.testing.assert_array_equal(back["T_BS"], np.eye(4))
+    pressure = {"atmospheric_pressure_pa": 101325.0, "water_density_kg_m3": 1025.0, "gravity_m_s2": 9.80665,
+                "noise_pa": 15.0, "rate_hz": 25.0}
+    write_pressure_yaml(tmp_path / "p.yaml", pressure)
+    assert {k: v for k, v in read_pressure_yaml(tmp_path / "p.yaml").items() if k != "T_BS"} == pressure
+
+
+@pytest.mark.parametrize("edit, message", [
+    (lambda s: s.replace("intrinsics: [458.654, 457.296, 367.215, 248.375] #fu, fv, cu, cv\n", ""), "no 'intrinsics'"),
+    (lambda s: s.replace("[458.654, 457.296, 367.215, 248.375]", "[458.654, 457.296]"), "four numbers"),
+    (lambda s: s.replace("resolution: [752, 480]", "resolution: 752"), "resolution"),
+    (lambda s: s.replace("0.0, 1.0, 0.0, 0.2", "0.0, 2.0, 0.0, 0.2"), "not a rigid transform"),
+    (lambda s: s.replace("  data: [1.0, 0.0,", "  data: [0.0,"), "16 numbers"),
+    (lambda s: s.replace("rate_hz: 20", "rate_hz: fast"), "not a number"),
+    (lambda s: s.replace("[-0.28340811, 0.07395907, ", "["), "OpenCV takes 4, 5 or 8"),
+    (lambda s: s + "  bad: [unclosed\n", "not valid YAML"),
+])
+def test_bad_camera_yaml_gets_a_one_line_error(tmp_path, edit, message):
+    (tmp_path / "sensor.yaml").write_text(edit(CAMERA_YAML))
+    with pytest.raises(MarvoError, match=message) as err:
+        read_camera_yaml(tmp_path / "sensor.yaml")
+    assert "sensor.yaml" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_missing_yaml_and_missing_imu_key(tmp_path):
+    with pytest.raises(MarvoError, match="file not found"):
+        read_yaml(tmp_path / "nope.yaml")
+    (tmp_path / "imu.yaml").write_text("%YAML:1.0\nrate_hz: 200\n")
+    with pytest.raises(MarvoError, match="missing 'gyroscope_noise_density'"):
+        read_imu_yaml(tmp_path / "imu.yaml")
+    with pytest.raises(MarvoError, match="missing"):
+        write_imu_yaml(tmp_path / "out.yaml", {"rate_hz": 200.0})
