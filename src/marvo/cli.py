@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = synth.add_parser("underwater", help="turn in-air RGB-D frames into underwater frames (SyreaNet-style)")
     s.add_argument("input", help="TUM RGB-D folder, or a folder with color/ (or rgb/) and depth/")
     s.add_argument("out")
-    s.add_argument("--water", default=None, help="Jerlov type (default: sampled per frame)")
+    s.add_argument("--water", default=None, help="Jerlov type (default: one drawn from --seed for the whole input)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--depth-scale", type=float, default=None, help="depth units per metre (TUM: 5000)")
     s.add_argument("--intrinsics", type=_intrinsics, default=None, help="fx,fy,cx,cy")

@@ -91,7 +91,8 @@ class WaterParams:
 
     def beta_D(self, rng: np.ndarray | float) -> np.ndarray:
         """Direct-signal attenuation (1/m) at range ``rng`` (metres, any shape ``S``) -> ``S + (3,)``."""
-        z = np.asarray(rng, dtype=np.float64)[..., None]
+        z = np.asarray(rng)
+        z = (z if z.dtype == np.float32 else z.astype(np.float64))[..., None]  # float32 in, float32 out
         a, b, c, d = (self.beta_D_coeffs[:, k] for k in range(4))
         return a * np.exp(b * z) + c * np.exp(d * z)
 
@@ -153,15 +154,14 @@ def render_underwater(
         ``beta (H, W, 3)`` the simplified-model target ``water.effective_beta(range)``, ``B_inf (3,)``,
         ``range (H, W)`` metres.
     """
-    rgb_air = np.asarray(rgb_air, dtype=np.float64)
-    rng_m = np.asarray(rng_m, dtype=np.float64)
+    rgb_air = np.asarray(rgb_air, dtype=np.float32)
+    # float32 throughout: ample for an image that ends as 8 or 16 bits, and twice as fast as float64
+    rng_m = np.asarray(rng_m, dtype=np.float32)
     if rgb_air.ndim != 3 or rgb_air.shape[2] != 3 or rng_m.shape != rgb_air.shape[:2]:
         raise MarvoError(f"render_underwater: rgb {rgb_air.shape} and range {rng_m.shape} must be (H, W, 3) and (H, W)")
     linear = srgb_to_linear(rgb_air) if srgb else np.clip(rgb_air, 0.0, 1.0)
-    beta_D = water.beta_D(rng_m)
-    # float32 is ample for an image that ends as 8 or 16 bits, and twice as fast as float64
-    single = [np.asarray(a, dtype=np.float32) for a in (linear, rng_m, beta_D, water.beta_B, water.B_inf, water.W)]
-    underwater = np.clip(revised_formation(*single), 0.0, 1.0).astype(np.float64)
+    per_channel = [np.asarray(v, dtype=np.float32) for v in (water.beta_B, water.B_inf, water.W)]
+    underwater = np.clip(revised_formation(linear, rng_m, water.beta_D(rng_m), *per_channel), 0.0, 1.0)
     if noise_rng is not None:
         underwater = add_sensor_noise(underwater, noise_rng)
     if srgb:
