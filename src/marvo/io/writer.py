@@ -87,8 +87,9 @@ class SequenceWriter:
             atomic_imwrite(self.mav0 / "depth0" / "data" / f"{name}.png", depth_to_png_mm(depth_m))
             self._frame_list("depth0").write(f"{t_ns},{name}.png\n")
         if water is not None:
-            # float32 halves the files; the fields are model parameters, far coarser than float32 steps.
-            atomic_save_npz(self.mav0 / "water0" / "data" / f"{name}.npz",
+            # float32 halves the files (the fields are model parameters, far coarser than float32 steps);
+            # uncompressed because deflate gains ~15% on metric ranges at ten times the cost (100 vs 10 ms).
+            atomic_save_npz(self.mav0 / "water0" / "data" / f"{name}.npz", compressed=False,
                             **{k: np.asarray(water[k], dtype=np.float32) for k in WATER_KEYS})
             self._frame_list("water0").write(f"{t_ns},{name}.npz\n")
         self._last_t_ns = t_ns

@@ -1,0 +1,75 @@
+"""Benchmark of the sequence format: writer and reader frame rates and the reader's peak memory.
+
+``python -m marvo.io.bench --frames 1000 --resolution 640x480 --out /tmp/io_bench`` writes a synthetic
+sequence (RGB + depth + water fields, 200 Hz IMU, 20 Hz pressure) with ``SequenceWriter``, then checks it
+with ``python -m marvo.io.check`` in a fresh process, so the peak RSS reported is the reader's alone.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from marvo.io.sequence import SequenceWriter
+
+IMU_PARAMS = {"gyroscope_noise_density": 1.7e-4, "gyroscope_random_walk": 2e-5,
+              "accelerometer_noise_density": 2e-3, "accelerometer_random_walk": 3e-3, "rate_hz": 200.0}
+PRESSURE_PARAMS = {"atmospheric_pressure_pa": 101325.0, "water_density_kg_m3": 1025.0,
+                   "gravity_m_s2": 9.80665, "noise_pa": 10.0, "rate_hz": 20.0}
+
+
+def _frame(k: int, w: int, h: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
+    """A textured frame that compresses like a camera image (smooth shading plus sensor noise)."""
+    x, y = np.meshgrid(np.linspace(0, 6, w), np.linspace(0, 4, h))
+    base = 0.5 + 0.25 * np.sin(x + 0.05 * k)[..., None] * np.cos(y)[..., None] * [1.0, 0.8, 0.6]
+    rgb = np.clip(255 * base + rng.normal(0, 3, (h, w, 3)), 0, 255).astype(np.uint8)
+    depth = (2.0 + 0.3 * np.sin(x) + 0.2 * np.cos(y)).astype(np.float32)
+    water = {"beta": np.array([0.4, 0.1, 0.05]), "B_inf": np.array([0.05, 0.3, 0.4]), "range": depth * 1.05}
+    return rgb, depth, water
+
+
+def write_synthetic(out: Path, frames: int, w: int, h: int, rate_hz: float = 10.0) -> float:
+    """Write the synthetic sequence; returns frames per second of ``SequenceWriter.add_frame``."""
+    rng = np.random.default_rng(0)
+    step_ns = int(round(1e9 / rate_hz))
+    with SequenceWriter(out) as writer:
+        writer.write_camera_yaml(np.array([[0.8 * w, 0, w / 2], [0, 0.8 * w, h / 2], [0, 0, 1]]), None, (w, h),
+                                 rate_hz, np.eye(4))
+        start = time.perf_counter()
+        for k in tqdm(range(frames), desc="writing frames", unit="frame"):
+            rgb, depth, water = _frame(k, w, h, rng)
+            writer.add_frame(k * step_ns + step_ns, rgb, depth_m=depth, water=water)
+        write_s = time.perf_counter() - start
+        n_imu = int(frames * step_ns / 5_000_000)
+        t_imu = 5_000_000 * np.arange(1, n_imu + 1)
+        writer.write_imu(t_imu, rng.normal(0, 0.01, (n_imu, 3)), rng.normal(0, 0.05, (n_imu, 3)) + [0, 0, 9.81],
+                         IMU_PARAMS)
+        writer.write_pressure(t_imu[::10], 101325.0 + 2e4 + rng.normal(0, 10, len(t_imu[::10])), PRESSURE_PARAMS)
+    return frames / write_s
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m marvo.io.bench", description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=1000)
+    parser.add_argument("--resolution", default="640x480", help="WxH")
+    parser.add_argument("--out", required=True, help="folder for the synthetic sequence (overwritten)")
+    args = parser.parse_args(argv)
+    w, h = (int(v) for v in args.resolution.lower().split("x"))
+    write_fps = write_synthetic(Path(args.out), args.frames, w, h)
+    checked = subprocess.run([sys.executable, "-c", "import json, sys; from marvo.io.check import check_sequence; "
+                              "print(json.dumps(check_sequence(sys.argv[1], progress=False)))", args.out],
+                             check=True, capture_output=True, text=True)
+    summary = json.loads(checked.stdout.strip().splitlines()[-1])
+    summary["write_frames_per_s"] = write_fps
+    print(json.dumps(summary, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

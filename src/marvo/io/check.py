@@ -1,0 +1,87 @@
+"""Validate a sequence end to end: open it, decode every frame (image, depth, water fields) once, report.
+
+``python -m marvo.io.check SEQ [--intrinsics fx,fy,cx,cy] [--image-topic T ...]`` prints what the sequence
+holds, the decode rate and the peak resident memory, and exits 2 with a one-line message on the first bad
+file, so a dataset can be checked before a long run. Frames stream: memory stays flat at any length.
+"""
+from __future__ import annotations
+
+import argparse
+import resource
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from marvo.errors import MarvoError
+from marvo.io.sequence import Sequence
+
+
+def peak_rss_mb() -> float:
+    """Peak resident set size of this process in MiB (Linux reports ru_maxrss in KiB)."""
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _span_s(t_ns: np.ndarray | None) -> float:
+    return float(t_ns[-1] - t_ns[0]) * 1e-9 if t_ns is not None and len(t_ns) > 1 else 0.0
+
+
+def check_sequence(path: str, progress: bool = True, **options: Any) -> dict[str, Any]:
+    """Open ``path``, decode every frame once and return a summary (counts, spans, rates, memory)."""
+    start = time.perf_counter()
+    with Sequence.open(path, **options) as seq:
+        opened_s = time.perf_counter() - start
+        depth_frames = water_frames = 0
+        decode_start = time.perf_counter()
+        for frame in tqdm(seq, total=len(seq), desc="checking frames", unit="frame", disable=not progress):
+            if seq.depth(frame.index) is not None:
+                depth_frames += 1
+            if seq.water(frame.index) is not None:
+                water_frames += 1
+        decode_s = time.perf_counter() - decode_start
+        return {
+            "sequence": str(seq.root), "kind": seq.kind, "frames": len(seq),
+            "resolution": f"{seq.cam0.width}x{seq.cam0.height}", "camera_span_s": _span_s(seq.timestamps_ns),
+            "depth_frames": depth_frames, "water_frames": water_frames,
+            "imu_samples": 0 if seq.imu is None else len(seq.imu), "imu_span_s": _span_s(seq.imu_t_ns),
+            "pressure_samples": 0 if seq.pressure is None else len(seq.pressure),
+            "groundtruth_poses": 0 if seq.groundtruth is None else len(seq.groundtruth),
+            "open_s": opened_s, "frames_per_s": len(seq) / decode_s if decode_s > 0 else float("inf"),
+            "peak_rss_mb": peak_rss_mb(),
+        }
+
+
+def _intrinsics(text: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != 4:
+        raise argparse.ArgumentTypeError(f"intrinsics {text!r} is not fx,fy,cx,cy")
+    return values
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m marvo.io.check", description=__doc__.splitlines()[0])
+    parser.add_argument("sequence")
+    parser.add_argument("--intrinsics", type=_intrinsics, default=None, help="fx,fy,cx,cy (TUM RGB-D, bags)")
+    parser.add_argument("--depth-scale", type=float, default=None, help="TUM depth units per metre")
+    for topic in ("image", "imu", "pressure", "depth"):
+        parser.add_argument(f"--{topic}-topic", default=None, help=f"bag topic of the {topic} stream")
+    parser.add_argument("--water-density", type=float, default=None, help="kg/m^3, for a bag depth topic")
+    args = vars(parser.parse_args(argv))
+    path = args.pop("sequence")
+    try:
+        summary = check_sequence(path, **args)
+    except MarvoError as exc:
+        print(f"marvo: error: {exc}", file=sys.stderr)
+        return 2
+    for key, value in summary.items():
+        print(f"{key:>18}: {value:.3f}" if isinstance(value, float) else f"{key:>18}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

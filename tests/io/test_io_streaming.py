@@ -1,0 +1,52 @@
+"""Frames stream: iterating a sequence holds one frame at a time, whatever its length."""
+import tracemalloc
+
+import numpy as np
+
+from marvo.io.check import check_sequence, main
+from marvo.io.sequence import Sequence, SequenceWriter
+
+W, H = 160, 120
+FRAME_BYTES = W * H * 3
+
+
+def _long_sequence(root, n):
+    rng = np.random.default_rng(0)
+    with SequenceWriter(root) as w:
+        w.write_camera_yaml(np.array([[100.0, 0, 80], [0, 100.0, 60], [0, 0, 1]]), None, (W, H), 10.0, np.eye(4))
+        for k in range(n):
+            w.add_frame(1_000_000_000 + k * 100_000_000, rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+                        depth_m=np.full((H, W), 1.0 + 0.01 * k))
+    return root
+
+
+def _peak_while_iterating(seq):
+    tracemalloc.start()
+    try:
+        total = 0
+        for frame in seq:
+            total += int(frame.image[0, 0, 0]) + int(seq.depth(frame.index)[0, 0] > 0)
+        return tracemalloc.get_traced_memory()[1], total
+    finally:
+        tracemalloc.stop()
+
+
+def test_iteration_memory_does_not_grow_with_sequence_length(tmp_path):
+    short = Sequence.open(_long_sequence(tmp_path / "short", 4))
+    long = Sequence.open(_long_sequence(tmp_path / "long", 24))
+    peak_short, _ = _peak_while_iterating(short)
+    peak_long, _ = _peak_while_iterating(long)
+    # Holding all 24 frames would take 24 x 57.6 kB; streaming stays within a few frames of the short run.
+    assert peak_long < peak_short + 2 * FRAME_BYTES
+    assert peak_long < 6 * FRAME_BYTES
+
+
+def test_check_tool_decodes_every_frame_and_reports(tmp_path, capsys):
+    root = _long_sequence(tmp_path / "seq", 3)
+    summary = check_sequence(root, progress=False)
+    assert summary["frames"] == 3 and summary["depth_frames"] == 3 and summary["resolution"] == "160x120"
+    assert main([str(root)]) == 0
+    assert "frames_per_s" in capsys.readouterr().out
+    (root / "mav0" / "cam0" / "data" / "1100000000.png").write_bytes(b"broken")
+    assert main([str(root)]) == 2
+    assert "unreadable image" in capsys.readouterr().err
