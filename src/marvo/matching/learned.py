@@ -1,0 +1,62 @@
+"""The learned matchers (``marvo``, ``marvo-nophys``, ``loftr``) behind the ``Matcher`` interface.
+
+Each input image is resized to the model's ``image_size`` (its own scale per axis, so images of
+different sizes and aspect ratios are fine) and the matches are mapped back to the input pixels.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from marvo.errors import MarvoError
+from marvo.matching.base import Matcher
+from marvo.matching.para_loftr import PARALoFTR
+
+
+def _to_tensor(rgb: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, float, float]:
+    W, H = size
+    h, w = rgb.shape[:2]
+    interp = cv2.INTER_AREA if (w > W or h > H) else cv2.INTER_LINEAR
+    resized = cv2.resize(rgb, (W, H), interpolation=interp)
+    return torch.from_numpy(resized).permute(2, 0, 1)[None].contiguous(), w / W, h / H
+
+
+class LearnedMatcher(Matcher):
+    """A ``PARALoFTR`` (with or without PARA) as a ``Matcher``; ``threshold`` filters coarse confidence."""
+
+    def __init__(self, model: PARALoFTR, threshold: float | None = None):
+        self.model = model.eval()
+        if threshold is not None:
+            self.model.coarse_matching.thr = float(threshold)
+        self.size = tuple(model.conf["image_size"])
+
+    @classmethod
+    def from_shipped(cls, model: str, preset: str = "small", weights: str | Path | None = None, **kw) -> "LearnedMatcher":
+        """The weights shipped in the package for ``model`` (or the file ``weights``)."""
+        from marvo.matching.weights import load_model, shipped_path
+
+        path = Path(weights) if weights is not None else shipped_path(model, preset)
+        if weights is None and not path.is_file():
+            raise MarvoError(f"{path}: no shipped weights for matcher {model!r} ({preset}); train them with "
+                             f"`marvo train matcher --model {model} --preset {preset}` or pick --matcher orb")
+        return cls(load_model(path), **kw)
+
+    def num_parameters(self) -> int:
+        return self.model.num_parameters()
+
+    @torch.no_grad()
+    def _match(self, rgb0: np.ndarray, rgb1: np.ndarray) -> dict[str, np.ndarray]:
+        t0, sx0, sy0 = _to_tensor(rgb0, self.size)
+        t1, sx1, sy1 = _to_tensor(rgb1, self.size)
+        out = self.model({"image0": t0, "image1": t1})
+        k0 = out["keypoints0"].double().numpy()
+        k1 = out["keypoints1"].double().numpy()
+        # back to input pixels; pixel centres at integers: x_in = (x + 0.5) * s - 0.5
+        k0 = (k0 + 0.5) * np.array([sx0, sy0]) - 0.5
+        k1 = (k1 + 0.5) * np.array([sx1, sy1]) - 0.5
+        h1, w1 = rgb1.shape[:2]
+        k1 = np.clip(k1, 0, [w1 - 1, h1 - 1])
+        return {"keypoints0": k0, "keypoints1": k1, "confidence": out["confidence"].numpy()}

@@ -1,0 +1,82 @@
+"""The Physics-Aware Radiance Adapter (PARA, Sec. 4.2) between the CNN encoder and the transformer.
+
+PARA predicts per-cell attenuation ``beta``, veiling light ``B_inf`` and a depth proxy ``z`` from the
+coarse features and the image, inverts the simplified formation model (Eq. 7) and turns the result into
+the scalar correction mask Gamma (Eq. 8) that re-weights the features: ``F~ = LN(Gamma * F)`` (Eq. 10).
+J_hat and Gamma come from ``marvo.physics.formation`` so that training and physics share one model.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from marvo.physics.formation import gamma_mask, invert_formation
+
+
+class PARA(nn.Module):
+    """Physics-Aware Radiance Adapter.
+
+    ``forward(feat, image, z_gt=None)``:
+        feat:  (B, C, h, w) encoder features at 1/8 resolution
+        image: (B, 3, H, W) RGB in [0, 1]
+        z_gt:  (B, 1, h, w) ground-truth range in metres (training, as in the paper), or None (test time:
+               PARA uses its own proxy)
+    returns a dict:
+        feat:   (B, C, h, w) F~ = LN(Gamma * F)
+        beta:   (B, 3, h, w) in (0, beta_max) 1/m
+        B_inf:  (B, 3, h, w) in (0, 1)
+        z:      (B, 1, h, w) the predicted depth proxy in (z_min, z_max) metres
+        gamma:  (B, 1, h, w) the correction mask, clamped to [0, gamma_max]
+        image_c:(B, 3, h, w) the image bilinearly resized to the feature grid
+    """
+
+    default_conf: dict[str, Any] = {
+        "hidden": 64,
+        "beta_max": 2.5,
+        "z_min": 0.2,
+        "z_max": 15.0,
+        "gamma_max": 10.0,
+        "gamma_eps": 1e-3,
+    }
+
+    def __init__(self, feat_dim: int, conf: dict[str, Any] | None = None):
+        super().__init__()
+        self.conf = {**self.default_conf, **(conf or {})}
+        hidden = self.conf["hidden"]
+        self.image_norm = nn.BatchNorm2d(3)
+        self.shared = nn.Sequential(
+            nn.Conv2d(feat_dim + 3, hidden, 3, padding=1, bias=False),
+            nn.BatchNorm2d(hidden),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(hidden, hidden, 3, padding=1, bias=False),
+            nn.BatchNorm2d(hidden),
+            nn.ReLU(inplace=True),
+        )
+        self.beta_head = nn.Conv2d(hidden, 3, 1)
+        self.b_inf_head = nn.Conv2d(hidden, 3, 1)
+        self.z_head = nn.Conv2d(hidden, 1, 1)
+        # LN over (C, h, w) of each image: a per-cell LayerNorm over channels alone would divide the scalar
+        # Gamma(x) back out of every cell and leave PARA a no-op (see docs/matching.md).
+        self.feature_norm = nn.GroupNorm(1, feat_dim)
+
+    def predict_fields(self, feat: torch.Tensor, image: torch.Tensor) -> dict[str, torch.Tensor]:
+        """beta, B_inf and z on the feature grid, with activations that keep them physical."""
+        c = self.conf
+        image_c = F.interpolate(image, size=feat.shape[2:], mode="bilinear", align_corners=False, antialias=True)
+        shared = self.shared(torch.cat([feat, self.image_norm(image_c)], dim=1))
+        beta = c["beta_max"] * torch.sigmoid(self.beta_head(shared))
+        b_inf = torch.sigmoid(self.b_inf_head(shared))
+        z = c["z_min"] + (c["z_max"] - c["z_min"]) * torch.sigmoid(self.z_head(shared))
+        return {"beta": beta, "B_inf": b_inf, "z": z, "image_c": image_c}
+
+    def forward(self, feat: torch.Tensor, image: torch.Tensor, z_gt: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+        out = self.predict_fields(feat, image)
+        z_used = out["z"] if z_gt is None else z_gt
+        j_hat = invert_formation(out["image_c"], z_used, out["beta"], out["B_inf"])
+        gamma = gamma_mask(out["image_c"], j_hat, eps=self.conf["gamma_eps"])
+        gamma = gamma.clamp(0.0, self.conf["gamma_max"])
+        out.update({"gamma": gamma, "feat": self.feature_norm(gamma * feat)})
+        return out

@@ -1,0 +1,148 @@
+"""LoFTR composed from kornia 0.9.0's LoFTR parts, with the optional PARA adapter (the MARVO matcher).
+
+kornia's top-level ``LoFTR`` class cannot be trained with PARA in the middle, so this module composes the
+same building blocks (ResNet-FPN backbone, sine positional encoding, LocalFeatureTransformer,
+CoarseMatching, FinePreprocess, FineMatching) and inserts PARA between the backbone's 1/8 features and
+the positional encoding + coarse transformer. With ``use_para=False`` it is plain LoFTR (the paper's
+"Replace Feature Matcher (LoFTR)" ablation).
+
+Coordinates: coarse cell (x, y) sits on pixel (8x, 8y) and fine offsets are in pixels of the input
+tensors, pixel centres at integer coordinates (our supervision defines it so; we never load LoFTR's
+published weights, whose frame is shifted by half a pixel).
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import torch
+from kornia.feature.loftr.backbone import build_backbone
+from kornia.feature.loftr.loftr_module import FinePreprocess, LocalFeatureTransformer
+from kornia.feature.loftr.utils.coarse_matching import CoarseMatching
+from kornia.feature.loftr.utils.fine_matching import FineMatching
+from kornia.feature.loftr.utils.position_encoding import PositionEncodingSine
+from torch import nn
+
+from marvo.matching.para import PARA
+from marvo.matching.presets import build_config
+
+_LUMA = (0.299, 0.587, 0.114)
+
+
+def rgb_to_gray(image: torch.Tensor) -> torch.Tensor:
+    """(B, 3, H, W) RGB -> (B, 1, H, W) luma, the backbone's input."""
+    w = image.new_tensor(_LUMA).view(1, 3, 1, 1)
+    return (image * w).sum(1, keepdim=True)
+
+
+class PARALoFTR(nn.Module):
+    """LoFTR with the Physics-Aware Radiance Adapter (``conf["use_para"]``).
+
+    ``forward(data)``, data:
+        image0: [B x 3 x H0 x W0] RGB in [0, 1]
+        image1: [B x 3 x H1 x W1]
+        z0, z1 (optional): [B x 1 x H x W] ground-truth range in metres; given in training, PARA
+            corrects with it instead of its own depth proxy (the paper's protocol)
+        spv_b_ids, spv_i_ids, spv_j_ids (training): [M] ground-truth coarse matches from
+            ``supervision.coarse_supervision``, which pad the fine stage's training samples
+    returns a dict:
+        keypoints0: [M x 2] x y in image0's tensor pixels
+        keypoints1: [M x 2]
+        confidence: [M] coarse dual-softmax score
+        batch_indexes: [M]
+        conf_matrix: [B x L x S] coarse confidence, L = h0 * w0 cells of image0, S of image1
+        expec_f: [M' x 3] fine offsets (normalised to the window) and their std (M' >= M in training)
+        b_ids, i_ids, j_ids: [M'] coarse cells the fine stage refined
+        hw0_c, hw1_c: coarse grid sizes
+        para0, para1 (with PARA): dicts of beta [B x 3 x h x w], B_inf [B x 3 x h x w], z [B x 1 x h x w],
+            gamma [B x 1 x h x w], image_c [B x 3 x h x w]
+    """
+
+    default_conf: dict[str, Any] = build_config("small", "marvo")
+
+    def __init__(self, conf: dict[str, Any] | None = None):
+        super().__init__()
+        conf = copy.deepcopy(conf if conf is not None else self.default_conf)
+        self.conf = conf
+        self.backbone = build_backbone(conf)
+        d_coarse = conf["coarse"]["d_model"]
+        self.para = PARA(d_coarse, conf["para"]) if conf["use_para"] else None
+        self.pos_encoding = PositionEncodingSine(d_coarse, temp_bug_fix=conf["coarse"]["temp_bug_fix"])
+        self.loftr_coarse = LocalFeatureTransformer(conf["coarse"])
+        self.coarse_matching = CoarseMatching(conf["match_coarse"])
+        self.fine_preprocess = FinePreprocess(conf)
+        self.loftr_fine = LocalFeatureTransformer(conf["fine"])
+        self.fine_matching = FineMatching()
+
+    def num_parameters(self, part: str | None = None) -> int:
+        """Parameter count of the whole model, or of one child module (``"para"``, ``"backbone"``...)."""
+        module = self if part is None else getattr(self, part)
+        return 0 if module is None else sum(p.numel() for p in module.parameters())
+
+    def _encode(self, images: torch.Tensor, z: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, dict | None]:
+        feat_c, feat_f = self.backbone(rgb_to_gray(images))
+        para_out = None
+        if self.para is not None:
+            z_c = None
+            if z is not None:
+                z_c = nn.functional.interpolate(z, size=feat_c.shape[2:], mode="bilinear", align_corners=False, antialias=True)
+            para_out = self.para(feat_c, images, z_c)
+            feat_c = para_out["feat"]
+        return self.pos_encoding(feat_c), feat_f, para_out
+
+    def forward(self, data: dict[str, Any]) -> dict[str, Any]:
+        img0, img1 = data["image0"], data["image1"]
+        z0, z1 = data.get("z0"), data.get("z1")
+        if img0.shape[2:] == img1.shape[2:] and (z0 is None) == (z1 is None):
+            n = img0.shape[0]
+            z = None if z0 is None else torch.cat([z0, z1])
+            fc, ff, para = self._encode(torch.cat([img0, img1]), z)
+            (feat_c0, feat_c1), (feat_f0, feat_f1) = fc.split(n), ff.split(n)
+            para0 = para1 = None
+            if para is not None:
+                para0 = {k: v[:n] for k, v in para.items()}
+                para1 = {k: v[n:] for k, v in para.items()}
+        else:
+            feat_c0, feat_f0, para0 = self._encode(img0, z0)
+            feat_c1, feat_f1, para1 = self._encode(img1, z1)
+
+        stride_c, stride_f = self.conf["resolution"]
+        state: dict[str, Any] = {
+            "bs": feat_c0.shape[0],
+            "stride_c": stride_c,
+            "stride_f": stride_f,
+            "hw0_c": feat_c0.shape[2:],
+            "hw1_c": feat_c1.shape[2:],
+            "hw0_f": feat_f0.shape[2:],
+            "hw1_f": feat_f1.shape[2:],
+        }
+        for key in ("spv_b_ids", "spv_i_ids", "spv_j_ids"):
+            if key in data:
+                state[key] = data[key]
+
+        tokens0 = feat_c0.flatten(2).transpose(1, 2).contiguous()  # token-major (B, L, C)
+        tokens1 = feat_c1.flatten(2).transpose(1, 2).contiguous()
+        tokens0, tokens1 = self.loftr_coarse(tokens0, tokens1, None, None)
+        self.coarse_matching(tokens0, tokens1, state)
+
+        win0, win1 = self.fine_preprocess(feat_f0, feat_f1, tokens0, tokens1, state)
+        if win0.shape[0] != 0:
+            win0, win1 = self.loftr_fine(win0, win1)
+        self.fine_matching(win0, win1, state)
+
+        out = {
+            "keypoints0": state["mkpts0_f"],
+            "keypoints1": state["mkpts1_f"],
+            "confidence": state["mconf"],
+            "batch_indexes": state["m_bids"],
+            "conf_matrix": state["conf_matrix"],
+            "expec_f": state["expec_f"],
+            "b_ids": state["b_ids"],
+            "i_ids": state["i_ids"],
+            "j_ids": state["j_ids"],
+            "hw0_c": state["hw0_c"],
+            "hw1_c": state["hw1_c"],
+        }
+        if self.para is not None:
+            out["para0"], out["para1"] = para0, para1
+        return out

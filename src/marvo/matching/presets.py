@@ -1,0 +1,85 @@
+"""Named model presets (hloc-style ``confs``): ``tiny`` for tests and real time, ``small`` the shipped
+size (about 2.1 M parameters at 320x240), ``full`` kornia's published LoFTR size at 640x480.
+
+A preset is the full model configuration in kornia's LoFTR layout plus our keys: ``image_size`` (W, H)
+the matcher resizes inputs to, ``para`` (PARA's widths and activation ranges) and the coarse-matching
+training options. ``build_config(preset, model)`` returns a deep copy with PARA switched on or off.
+"""
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from marvo.errors import MarvoError
+
+MODELS = ("marvo", "marvo-nophys", "loftr")
+
+_PARA = {
+    "hidden": 64,  # width of phi_sh
+    "beta_max": 2.5,  # 1/m; Jerlov 9C blue is 1.24, Sea-thru p90 at 2 m is 1.26
+    "z_min": 0.2,  # metres; the depth proxy's range covers AUV camera ranges (1-10 m) with margin
+    "z_max": 15.0,
+    "gamma_max": 10.0,  # Gamma is clamped to [0, gamma_max]: J_hat / I explodes on black pixels
+    "gamma_eps": 1e-3,
+}
+
+
+def _preset(initial: int, dims: list[int], nlayers: int, nhead: int, fine_layers: int, size, pad_min: int, para_hidden: int = 64) -> dict[str, Any]:
+    return {
+        "backbone_type": "ResNetFPN",
+        "resolution": (8, 2),
+        "fine_window_size": 5,
+        "fine_concat_coarse_feat": True,
+        "resnetfpn": {"initial_dim": initial, "block_dims": dims},
+        "coarse": {
+            "d_model": dims[2],
+            "d_ffn": dims[2],
+            "nhead": nhead,
+            "layer_names": ["self", "cross"] * nlayers,
+            "attention": "linear",
+            "temp_bug_fix": True,
+        },
+        "match_coarse": {
+            "thr": 0.2,
+            "border_rm": 1,
+            "match_type": "dual_softmax",
+            "dsmax_temperature": 0.1,
+            "skh_iters": 3,
+            "skh_init_bin_score": 1.0,
+            "skh_prefilter": True,
+            "train_coarse_percent": 0.3,
+            "train_pad_num_gt_min": pad_min,
+        },
+        "fine": {
+            "d_model": dims[0],
+            "d_ffn": dims[0],
+            "nhead": nhead,
+            "layer_names": ["self", "cross"] * fine_layers,
+            "attention": "linear",
+        },
+        "image_size": size,
+        "para": {**_PARA, "hidden": para_hidden},
+        "use_para": True,
+    }
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "tiny": _preset(16, [16, 32, 64], 1, 4, 1, (160, 120), 8, para_hidden=16),
+    "small": _preset(32, [32, 64, 128], 3, 8, 1, (320, 240), 64, para_hidden=48),
+    "full": _preset(128, [128, 196, 256], 4, 8, 1, (640, 480), 200),
+}
+
+
+def build_config(preset: str, model: str = "marvo", image_size: tuple[int, int] | None = None) -> dict[str, Any]:
+    """The model configuration of ``preset`` for ``model`` (``loftr`` has no PARA)."""
+    if preset not in PRESETS:
+        raise MarvoError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
+    if model not in MODELS:
+        raise MarvoError(f"unknown model {model!r}; use one of {', '.join(MODELS)}")
+    conf = copy.deepcopy(PRESETS[preset])
+    conf["use_para"] = model != "loftr"
+    conf["preset"] = preset
+    conf["model"] = model
+    if image_size is not None:
+        conf["image_size"] = tuple(image_size)
+    return conf

@@ -1,0 +1,107 @@
+"""``marvo train matcher``: train ``marvo``, ``marvo-nophys`` or ``loftr`` on pairs made on the fly.
+
+Pairs come from the planar-photograph source, the dive simulator (when ``marvo.sim.render`` is
+installed) and any ``--rgbd`` folders rendered underwater. Lightning runs the loop: CPU here, DDP across
+``--devices``/``--num-nodes`` and 16-bit mixed precision on GPUs. ``OUT/checkpoints/last.ckpt`` is written
+every ``checkpoint_every`` steps (``--resume`` continues from it); at the end the model is exported to
+``OUT/<model>-<preset>.pt`` with its config and ``OUT/metrics.csv`` training log.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from marvo.errors import MarvoError
+from marvo.matching.presets import MODELS, build_config
+
+#: Default steps, batch size and checkpoint period per preset.
+SCHEDULES = {
+    "tiny": {"steps": 300, "batch_size": 2, "checkpoint_every": 50},
+    "small": {"steps": 20000, "batch_size": 1, "checkpoint_every": 100},
+    "full": {"steps": 200000, "batch_size": 4, "checkpoint_every": 1000},
+}
+#: Pair streams with these seeds feed training; the benchmark draws from seeds at and above this.
+HELD_OUT_SEED = 1_000_000
+
+
+def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
+    """The pair sources and their weights: synthetic first; real RGB-D weighs more when fine-tuning.
+
+    Simulator pairs cost ~2-3 s each on this CPU (planar ones 0.1 s), so they are a quarter of the stream.
+    """
+    from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
+    from marvo.matching.sim_pairs import SimPairSource, sim_available
+
+    if seed >= HELD_OUT_SEED:
+        raise MarvoError(f"--seed {seed}: seeds from {HELD_OUT_SEED} on are the benchmark's held-out split; use a smaller seed")
+    sources, weights = [PlanarPairSource(image_size, seed)], [1.0]
+    if sim_available():
+        sources.append(SimPairSource(image_size, seed))
+        weights.append(0.33)
+    for folder in rgbd:
+        sources.append(RGBDPairSource(folder, image_size, seed))
+        weights.append(2.0 if stage == "finetune" else 0.5)
+    return sources, weights
+
+
+def train_command(model="marvo", preset="small", out="runs/matcher", steps=None, resume=False, devices="auto",
+                  num_nodes=1, stage="pretrain", init=None, rgbd=(), seed=0, batch_size=None) -> int:
+    """CLI handler of ``marvo train matcher``."""
+    import lightning as L
+    from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
+    from lightning.pytorch.loggers import CSVLogger
+    from torch.utils.data import DataLoader
+
+    from marvo.matching.training import MatcherTraining, PairStream, pair_to_batch
+    from marvo.matching.weights import export_model, load_model
+
+    if model not in MODELS:
+        raise MarvoError(f"--model {model!r}: use one of {', '.join(MODELS)}")
+    conf = build_config(preset, model)
+    schedule = dict(SCHEDULES[preset])
+    steps = int(steps or schedule["steps"])
+    if steps <= 0:
+        raise MarvoError(f"--steps {steps}: must be positive")
+    out = Path(out)
+    last = out / "checkpoints" / "last.ckpt"
+    if resume and not last.is_file():
+        raise MarvoError(f"{last}: nothing to resume; run without --resume first (same --out)")
+    if stage == "finetune" and init is None and not resume:
+        raise MarvoError("--stage finetune needs --init CHECKPOINT (a pretrained model) or --resume")
+
+    module = MatcherTraining(conf, stage=stage, max_steps=steps)
+    if init is not None and not resume:
+        module.model.load_state_dict(load_model(init).state_dict())
+    sources, weights = build_sources(conf["image_size"], seed, list(rgbd), stage)
+    loader = DataLoader(PairStream(sources, weights, seed), batch_size=int(batch_size or schedule["batch_size"]),
+                        collate_fn=pair_to_batch, num_workers=0)
+    on_gpu = torch.cuda.is_available()
+    multi = (devices not in ("auto", "1", 1) and on_gpu) or num_nodes > 1
+    trainer = L.Trainer(
+        max_steps=steps,
+        accelerator="auto",
+        devices=devices,
+        num_nodes=num_nodes,
+        strategy="ddp" if multi else "auto",
+        precision="16-mixed" if on_gpu else "32-true",
+        logger=CSVLogger(str(out), name="", version=""),
+        callbacks=[
+            ModelCheckpoint(dirpath=str(out / "checkpoints"), every_n_train_steps=schedule["checkpoint_every"],
+                            save_last=True, save_top_k=0),
+            TQDMProgressBar(refresh_rate=1),
+        ],
+        log_every_n_steps=1,
+        enable_model_summary=False,
+        gradient_clip_val=1.0,
+        deterministic=False,
+    )
+    trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
+    if trainer.is_global_zero:
+        meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,
+                "sources": [type(s).__name__ for s in sources], "threads": torch.get_num_threads(),
+                "train_conf": module.train_conf, "host_cpus": os.cpu_count()}
+        path = export_model(module.model, out / f"{model}-{preset}.pt", meta, out / "metrics.csv")
+        print(f"exported {path}")
+    return 0
