@@ -36,15 +36,6 @@ def _xfeat(**kw) -> Matcher:
     return XFeatMatcher(**kw)
 
 
-def _lightglue(features: str) -> Callable[..., Matcher]:
-    def make(**kw) -> Matcher:
-        from marvo.matching.pretrained import LightGlueMatcher
-
-        return LightGlueMatcher(features=features, **kw)
-
-    return make
-
-
 MATCHERS: dict[str, Callable[..., Matcher]] = {
     "orb": _orb,
     "sift": _sift,
@@ -52,13 +43,11 @@ MATCHERS: dict[str, Callable[..., Matcher]] = {
     "marvo": _learned("marvo"),
     "marvo-nophys": _learned("marvo-nophys"),
     "xfeat": _xfeat,
-    "aliked-lightglue": _lightglue("aliked"),
-    "disk-lightglue": _lightglue("disk"),
 }
 
 
 def list_matchers() -> list[str]:
-    """Every registered matcher name (some need the optional ``baselines`` extra)."""
+    """Every registered matcher name (``xfeat`` needs the optional ``baselines`` extra)."""
     return list(MATCHERS)
 
 
