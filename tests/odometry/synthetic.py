@@ -9,24 +9,54 @@ GRAVITY = 9.81
 T_BS_DOWN = np.array([[1.0, 0, 0, 0.1], [0, -1.0, 0, 0.0], [0, 0, -1.0, -0.05], [0, 0, 0, 1.0]])
 
 
+#: the vehicle rests this long, then speeds up smoothly over RAMP_S (so IMU initialisation has a still window)
+REST_S = 1.5
+RAMP_S = 2.0
+
+
+def _warp(t):
+    """Warped time tau(t) with tau' and tau'': 0 while resting, a smoothstep ramp, then tau' = 1."""
+    t = np.asarray(t, dtype=float)
+    x = np.clip((t - REST_S) / RAMP_S, 0.0, 1.0)
+    tau = np.where(x < 1.0, RAMP_S * (x**3 - 0.5 * x**4), t - REST_S - 0.5 * RAMP_S)
+    d1 = 3 * x**2 - 2 * x**3
+    d2 = np.where((x > 0) & (x < 1), (6 * x - 6 * x**2) / RAMP_S, 0.0)
+    return tau, d1, d2
+
+
+def _p(u):
+    return np.stack([0.5 * u + 0.3 * np.sin(0.8 * u), 0.4 * np.sin(0.5 * u), -5.0 - 0.2 * np.sin(0.3 * u)], -1)
+
+
+def _dp(u):
+    return np.stack([0.5 + 0.3 * 0.8 * np.cos(0.8 * u), 0.4 * 0.5 * np.cos(0.5 * u), -0.2 * 0.3 * np.cos(0.3 * u)], -1)
+
+
+def _ddp(u):
+    return np.stack([-0.3 * 0.64 * np.sin(0.8 * u), -0.4 * 0.25 * np.sin(0.5 * u), 0.2 * 0.09 * np.sin(0.3 * u)], -1)
+
+
 def position(t):
-    return np.stack([0.5 * t + 0.3 * np.sin(0.8 * t), 0.4 * np.sin(0.5 * t), -5.0 - 0.2 * np.sin(0.3 * t)], -1)
-
-
-def acceleration(t):
-    return np.stack([-0.3 * 0.64 * np.sin(0.8 * t), -0.4 * 0.25 * np.sin(0.5 * t), 0.2 * 0.09 * np.sin(0.3 * t)], -1)
+    return _p(_warp(t)[0])
 
 
 def velocity(t):
-    return np.stack([0.5 + 0.3 * 0.8 * np.cos(0.8 * t), 0.4 * 0.5 * np.cos(0.5 * t), -0.2 * 0.3 * np.cos(0.3 * t)], -1)
+    tau, d1, _ = _warp(t)
+    return _dp(tau) * np.asarray(d1)[..., None]
+
+
+def acceleration(t):
+    tau, d1, d2 = _warp(t)
+    return _ddp(tau) * (np.asarray(d1) ** 2)[..., None] + _dp(tau) * np.asarray(d2)[..., None]
 
 
 def yaw(t):
-    return 0.3 * np.sin(0.4 * t)
+    return 0.3 * np.sin(0.4 * _warp(t)[0])
 
 
 def yaw_rate(t):
-    return 0.3 * 0.4 * np.cos(0.4 * t)
+    tau, d1, _ = _warp(t)
+    return 0.3 * 0.4 * np.cos(0.4 * tau) * d1
 
 
 def body_pose(t: float) -> gtsam.Pose3:

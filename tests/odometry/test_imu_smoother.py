@@ -61,14 +61,14 @@ def _cam_baseline(ti, tj):
 
 def _run_smoother(use_imu: bool, use_depth: bool, use_vision: bool, seconds=8.0, kf_dt=0.5, depth_offset=0.0,
                   with_ratio=False):
-    imu = syn.imu_samples(0.0, seconds + 0.1)
+    imu = syn.imu_samples(0.0, 2.0 + seconds + 0.1)
     params = preintegration_params(NOISE) if use_imu else None
     sm = KeyframeSmoother(syn.T_BS_DOWN, params, np.zeros(3), SmootherConfig(lag_s=3.0))
-    t0 = 0.0
+    t0 = 2.0  # moving already: the analytic path rests before REST_S
     truth0 = syn.body_pose(t0)
     sm.initialise(0, KeyframeEstimate(t=t0, pose=truth0, velocity=syn.velocity(t0)),
                   z_meas=float(syn.position(t0)[2]) if use_depth else None, z_sigma=0.01)
-    times = np.arange(kf_dt, seconds + 1e-9, kf_dt)
+    times = np.arange(2.0 + kf_dt, 2.0 + seconds + 1e-9, kf_dt)
     prev_c = None
     for k, t in enumerate(times, start=1):
         pim = None

@@ -127,3 +127,34 @@ def preintegrate(pim: gtsam.PreintegratedCombinedMeasurements, imu: np.ndarray, 
         if dt > 0:
             pim.integrateMeasurement(imu[row, 4:7], imu[row, 1:4], float(dt))
     return float(dts.max()) if len(dts) else 0.0
+
+
+class GyroRotation:
+    """Body rotation since a reset time from bias-corrected gyro samples (zero-order hold), advanced per frame."""
+
+    def __init__(self, imu: np.ndarray):
+        self.t = imu[:, 0] * 1e-9
+        self.w = imu[:, 1:4]
+        self.R = np.eye(3)
+        self.time = None
+        self.bias = np.zeros(3)
+
+    def reset(self, t: float, gyro_bias: np.ndarray) -> None:
+        self.R = np.eye(3)
+        self.time = t
+        self.bias = np.asarray(gyro_bias, float)
+
+    def advance(self, t1: float) -> np.ndarray:
+        """R_{b(reset) b(t1)}: the rotation of the body at t1 in the body axes at the reset."""
+        from marvo.odometry.lie import so3_exp
+
+        t0 = self.time
+        inside = np.flatnonzero((self.t > t0) & (self.t < t1))
+        bounds = np.concatenate([[t0], self.t[inside], [t1]])
+        first = max(int(np.searchsorted(self.t, t0, side="right")) - 1, 0)
+        rows = np.concatenate([[first], inside]).astype(int)
+        for row, dt in zip(rows, np.diff(bounds)):
+            if dt > 0:
+                self.R = self.R @ so3_exp((self.w[row] - self.bias) * dt)
+        self.time = t1
+        return self.R

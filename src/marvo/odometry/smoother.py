@@ -109,6 +109,10 @@ class KeyframeSmoother:
         return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, p)
 
     @property
+    def last_keyframe(self) -> int | None:
+        return self._last_k
+
+    @property
     def use_imu(self) -> bool:
         return self.imu_params is not None
 

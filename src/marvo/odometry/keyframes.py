@@ -1,0 +1,117 @@
+"""Keyframe bookkeeping and the conversion of a frame track into a visual constraint.
+
+The adaptive covariance of the paper lives here: a constraint's variance grows as its confidence-weighted
+inlier count and its inliers' spatial coverage shrink, so clear, well-spread frames dominate the graph
+and murky or one-sided frames are down-weighted automatically.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, scale_log_ratio, unit_baseline_depths
+from marvo.odometry.smoother import VisualConstraint
+
+#: the inlier count (confidence-weighted) and coverage at which the base sigmas hold
+REFERENCE_INLIERS = 150.0
+REFERENCE_COVERAGE = 0.5
+#: base sigmas: rotation of an essential-matrix pose, and the angular error of its translation direction
+BASE_SIGMA_ROT = np.radians(0.3)
+BASE_SIGMA_DIR = np.radians(2.0)
+#: variance scales past these bounds carry no more information (or are no better) than the bounds
+VARIANCE_SCALE_RANGE = (0.25, 400.0)
+ROTATION_FROM_PRIOR_INFLATION = 10.0
+#: the direction of a shorter baseline is worse in proportion (pixel noise over parallax)
+REFERENCE_PARALLAX_PX = 10.0
+#: metres: a predicted displacement shorter than this cannot tell a flipped direction
+MIN_PREDICTED_MOTION_M = 0.05
+
+
+def adaptive_variance_scale(inlier_confidence: float, coverage: float) -> float:
+    """Variance multiplier, inversely proportional to the weighted inlier count and to the coverage."""
+    n = max(inlier_confidence, 1.0)
+    c = max(coverage, 1e-2)
+    return float(np.clip((REFERENCE_INLIERS / n) * (REFERENCE_COVERAGE / c), *VARIANCE_SCALE_RANGE))
+
+
+@dataclass
+class _PairPoints:
+    """Inliers of a constraint in its newer keyframe with their unit-baseline depths (scale propagation)."""
+
+    points: np.ndarray
+    depths: np.ndarray
+
+
+@dataclass
+class KeyframeLog:
+    """Keyframe ids, frames and times in order, the per-keyframe log rows, and the last constraint."""
+
+    ids: list[int] = field(default_factory=list)
+    frames: list[int] = field(default_factory=list)
+    times: list[float] = field(default_factory=list)
+    rows: list[dict] = field(default_factory=list)
+    backend_ms: list[float] = field(default_factory=list)
+    last_constraint: VisualConstraint | None = None
+    last_points: _PairPoints | None = None
+    constraints: list[VisualConstraint] = field(default_factory=list)
+
+    def add(self, k: int, frame: int, t: float, track: FrameTrack, cons: VisualConstraint | None, smoother,
+            backend_ms: float | None = None) -> None:
+        self.ids.append(k)
+        self.frames.append(frame)
+        self.times.append(t)
+        if backend_ms is not None:
+            self.backend_ms.append(backend_ms)
+        if cons is not None:
+            self.constraints.append(cons)
+        est = smoother.estimates.get(k)
+        self.rows.append({
+            "keyframe": k, "frame": frame, "t": t, "state": track.state, "matches": track.num_matches,
+            "inliers": track.num_inliers, "coverage": round(track.coverage, 4),
+            "parallax_px": round(track.parallax_px, 2),
+            "covariance_scale": None if cons is None else round(adaptive_variance_scale(track.inlier_confidence, track.coverage), 4),
+            "direction_used": None if cons is None else cons.use_direction,
+            "scale_log_ratio": None if cons is None or cons.log_ratio is None else round(cons.log_ratio, 5),
+            "match_ms": round(track.match_ms, 2), "backend_ms": None if backend_ms is None else round(backend_ms, 3),
+            "position": None if est is None else [round(float(v), 5) for v in np.asarray(est.pose.translation())],
+        })
+
+
+def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: np.ndarray,
+                    cfg: FrontendConfig, u_predicted: np.ndarray | None = None) -> VisualConstraint | None:
+    """The visual constraint of keyframe k against k_prev from the frame's track, or None when lost.
+
+    ``u_predicted`` is the IMU-predicted displacement of camera k in camera k_prev (metres); a measured
+    direction pointing away from a confident prediction is a flipped essential-matrix solution, and its
+    direction is dropped (the rotation is kept).
+    """
+    if track.state == LOST or track.R is None:
+        kf.last_constraint, kf.last_points = None, None
+        return None
+    var = adaptive_variance_scale(track.inlier_confidence, track.coverage)
+    sd = float(np.sqrt(var))
+    # a rotation taken from the gyro is no independent visual measurement: keep it weak
+    rot_sd = sd * (ROTATION_FROM_PRIOR_INFLATION if track.rotation_from_prior else 1.0)
+    # the track maps keyframe into frame (X_k = R X_prev + t); the factor wants camera k seen from k_prev
+    R_ij = track.R.T
+    has_direction = track.t is not None and track.parallax_px >= cfg.low_parallax_px
+    u_ij = -track.R.T @ track.t if track.t is not None else np.array([0.0, 0.0, 1.0])
+    if has_direction and u_predicted is not None and np.linalg.norm(u_predicted) > MIN_PREDICTED_MOTION_M:
+        has_direction = float(np.dot(u_ij, u_predicted)) > 0.0
+    cons = VisualConstraint(kf_i=k_prev, kf_j=k, R_ij=R_ij, u_ij=u_ij, sigma_rot=BASE_SIGMA_ROT * rot_sd,
+                            sigma_dir=BASE_SIGMA_DIR * sd * max(1.0, REFERENCE_PARALLAX_PX / max(track.parallax_px, 1e-3)),
+                            use_direction=has_direction)
+    points = None
+    if cons.use_direction:
+        d_prev, d_new, ok = unit_baseline_depths(track.kf_points, track.frame_points, track.R, track.t, K)
+        prev = kf.last_points
+        if prev is not None and kf.last_constraint is not None and kf.last_constraint.kf_j == k_prev:
+            ratio = scale_log_ratio(prev.points, prev.depths, track.kf_points[ok], d_prev[ok],
+                                    cfg.ratio_match_px, cfg.min_ratio_points)
+            if ratio is not None:
+                cons.log_ratio, cons.ratio_sigma = ratio
+                cons.previous_constraint = id(kf.last_constraint)
+        points = _PairPoints(points=track.frame_points[ok], depths=d_new[ok])
+    kf.last_constraint, kf.last_points = (cons, points) if points is not None else (None, None)
+    return cons

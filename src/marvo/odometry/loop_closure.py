@@ -1,0 +1,125 @@
+"""Loop closures among keyframes: candidates from the estimated positions ranked by appearance, verified
+by the matcher, the essential matrix and consistency with the current estimate.
+
+An essential matrix gives a rotation and a translation *direction*; the loop edge takes its length from
+the current estimate and gets a weak information along that direction, so the edge corrects the drift
+across the direction (and in rotation) without pretending to know the distance.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from marvo.errors import MarvoError
+from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_angle_deg
+
+log = logging.getLogger("marvo.odometry")
+
+
+@dataclass
+class LoopConfig:
+    radius_m: float = 1.5  # keyframes closer than this (estimated camera positions) are candidates
+    min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
+    max_candidates: int = 40  # verification costs a match each
+    min_inliers: int = 40
+    max_rotation_error_deg: float = 10.0
+    max_direction_error_deg: float = 30.0
+    min_baseline_for_direction_m: float = 0.2
+    sigma_rot_rad: float = np.radians(0.5)
+    sigma_dir_rad: float = np.radians(2.0)
+
+
+@dataclass
+class LoopClosure:
+    """Edge from keyframe list position i (older) to j: T_ij is camera j in camera i (4,4).
+
+    ``information`` is 6x6 in the g2o order (x, y, z, rx, ry, rz).
+    """
+
+    i: int
+    j: int
+    T_ij: np.ndarray
+    information: np.ndarray
+    inliers: int
+    appearance: float
+
+
+def loop_information(u: np.ndarray, length: float, cfg: LoopConfig) -> np.ndarray:
+    """Information of a loop edge: firm across the measured direction, weak along it (unknown length)."""
+    u = u / max(np.linalg.norm(u), 1e-12)
+    perp = cfg.sigma_dir_rad * max(length, 0.05) + 0.02
+    along = 0.5 * length + 0.1
+    a = np.cross(u, [1.0, 0.0, 0.0])
+    if np.linalg.norm(a) < 1e-3:
+        a = np.cross(u, [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(u, a)
+    basis = np.stack([a, b, u], axis=1)
+    cov_t = basis @ np.diag([perp**2, perp**2, along**2]) @ basis.T
+    info = np.zeros((6, 6))
+    info[:3, :3] = np.linalg.inv(cov_t)
+    info[3:, 3:] = np.eye(3) / cfg.sigma_rot_rad**2
+    return info
+
+
+def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg: LoopConfig) -> list[tuple[float, int, int]]:
+    """(appearance, i, j) pairs with i older than j, near in space, far in time, best appearance first."""
+    tree = cKDTree(positions)
+    best: dict[int, tuple[float, int]] = {}
+    for i, j in tree.query_pairs(cfg.radius_m):
+        i, j = min(i, j), max(i, j)
+        if times[j] - times[i] < cfg.min_time_gap_s or thumbs[i] is None or thumbs[j] is None:
+            continue
+        score = float(np.dot(thumbs[i], thumbs[j]))
+        if j not in best or score > best[j][0]:
+            best[j] = (score, i)
+    pairs = sorted(((s, i, j) for j, (s, i) in best.items()), reverse=True)
+    return pairs[: cfg.max_candidates]
+
+
+def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
+                cfg: LoopConfig) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate."""
+    m = matcher.match(img_i, img_j)
+    rel = estimate_relative_pose(m["keypoints0"], m["keypoints1"], K, K, thresh_px=1.0)
+    if rel is None or rel.num_inliers < cfg.min_inliers:
+        return None
+    R_meas = rel.R.T
+    u = -rel.R.T @ rel.t
+    T_est = np.linalg.inv(T_i) @ T_j
+    if rotation_angle_deg(T_est[:3, :3].T @ R_meas) > cfg.max_rotation_error_deg:
+        return None
+    length = float(np.linalg.norm(T_est[:3, 3]))
+    if length >= cfg.min_baseline_for_direction_m:
+        if angle_between_deg(u, T_est[:3, 3]) > cfg.max_direction_error_deg:
+            return None
+        t = u * length
+    else:
+        # too short a baseline for a direction: the loop says "same place", with the estimate's offset
+        t = T_est[:3, 3]
+    T_ij = np.eye(4)
+    T_ij[:3, :3] = R_meas
+    T_ij[:3, 3] = t
+    return T_ij, loop_information(t if length > 1e-6 else u, length, cfg), rel.num_inliers
+
+
+def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.ndarray,
+                 cfg: LoopConfig | None = None) -> list[LoopClosure]:
+    """All verified loops among the keyframes (images re-read from the sequence, one pair at a time)."""
+    cfg = cfg or LoopConfig()
+    times = np.asarray(kf.times)
+    loops = []
+    for score, i, j in candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg):
+        try:
+            img_i, img_j = seq.image(kf.frames[i]), seq.image(kf.frames[j])
+        except (MarvoError, OSError, ValueError):
+            continue
+        found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg)
+        if found is not None:
+            T_ij, info, n = found
+            loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
+    log.info("loop closures: %d verified", len(loops))
+    return loops

@@ -1,0 +1,41 @@
+"""Turning keyframe estimates into the run's files: a camera pose for every frame, keyframes, the log."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from marvo.io.atomic import atomic_open
+from marvo.io.trajectory import write_tum
+
+
+def interpolate_poses(kf_t: np.ndarray, kf_T: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Poses (N,4,4) at times t between keyframe poses (K,4,4): linear position, slerp rotation.
+
+    Times outside [kf_t[0], kf_t[-1]] take the nearest keyframe's pose (the pipeline makes the first and
+    last readable frames keyframes, so this only happens for unreadable frames at either end).
+    """
+    kf_t = np.asarray(kf_t, float)
+    tc = np.clip(t, kf_t[0], kf_t[-1])
+    out = np.tile(np.eye(4), (len(t), 1, 1))
+    if len(kf_t) == 1:
+        out[:] = kf_T[0]
+        return out
+    rots = Rotation.from_matrix(kf_T[:, :3, :3])
+    out[:, :3, :3] = Slerp(kf_t, rots)(tc).as_matrix()
+    for a in range(3):
+        out[:, a, 3] = np.interp(tc, kf_t, kf_T[:, a, 3])
+    return out
+
+
+def write_poses_tum(path: Path, t: np.ndarray, T: np.ndarray) -> None:
+    quat = Rotation.from_matrix(T[:, :3, :3]).as_quat()  # x y z w
+    write_tum(path, t, T[:, :3, 3], quat)
+
+
+def write_jsonl(path: Path, rows: list[dict]) -> None:
+    with atomic_open(path, "w") as f:
+        for row in rows:
+            f.write(json.dumps(row, separators=(",", ":")) + "\n")

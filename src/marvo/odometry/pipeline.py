@@ -1,0 +1,271 @@
+"""``marvo run``: visual-inertial-barometric odometry on a sequence, streamed frame by frame.
+
+Frames are read one at a time (only the current frame and the keyframe image are held), tracked against
+the last keyframe, and keyframes go to the fixed-lag smoother with IMU preintegration, the MARVO visual
+factor and the depth factor. At the end, loop closures are searched among the keyframes, the keyframe
+pose graph is optimised, and every frame gets a camera pose by interpolation between keyframes.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import gtsam
+import numpy as np
+from tqdm import tqdm
+
+from marvo.errors import MarvoError
+from marvo.io.atomic import atomic_write_text
+from marvo.io.sequence import Sequence
+from marvo.odometry.frontend import LOST, FrameTrack, KeyframeTracker
+from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
+from marvo.odometry.keyframes import KeyframeLog, make_constraint
+from marvo.odometry.outputs import interpolate_poses, write_jsonl, write_poses_tum
+from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, imu_noise
+from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother
+
+log = logging.getLogger("marvo.odometry")
+
+DEFAULT_MATCHER = "marvo"
+FALLBACK_MATCHER = "sift"
+#: rad/s: the gyro-bias prior when the dive starts moving (typical MEMS turn-on bias)
+MOVING_START_GYRO_BIAS_SIGMA = 0.01
+
+
+def load_matcher(name: str | None):
+    """The named matcher; by default ``marvo``, falling back to ``sift`` with a warning without weights."""
+    from marvo.matching import get_matcher
+
+    if name:
+        return get_matcher(name)
+    try:
+        return get_matcher(DEFAULT_MATCHER)
+    except MarvoError as err:
+        log.warning("matcher %r unavailable (%s); using %r", DEFAULT_MATCHER, err, FALLBACK_MATCHER)
+        return get_matcher(FALLBACK_MATCHER)
+
+
+class _Faults:
+    """One warning per fault: counts them for the summary and log."""
+
+    def __init__(self):
+        self.counts: dict[str, int] = {}
+
+    def warn(self, kind: str, message: str, *args) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        log.warning(message, *args)
+
+
+def _read_frame(seq: Sequence, i: int, faults: _Faults) -> np.ndarray | None:
+    try:
+        return seq.image(i)
+    except (MarvoError, OSError, ValueError) as err:
+        faults.warn("unreadable_image", "frame %d unreadable (%s); its pose comes from IMU/pressure and its neighbours", i, err)
+        return None
+
+
+def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use_pressure: bool = True,
+                 use_pgo: bool = True, viz: bool = False, progress: bool = True) -> dict:
+    """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
+
+    Writes trajectory.tum (camera in world for every frame), keyframes.tum, pose_graph.g2o (SE(3)),
+    pose_graph_se2.g2o, log.jsonl and summary.json; with ground truth also metrics.json and plots.
+    Returns the summary dict (with ``metrics`` when ground truth exists).
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    seq = Sequence.open(sequence_path)
+    K, T_bs, width, height = camera_calibration(seq)
+    faults = _Faults()
+    n_frames = len(seq)
+    if n_frames == 0:
+        raise MarvoError(f"{sequence_path}: the sequence has no camera frames; check cam0/data.csv")
+    times = seq.timestamps_ns.astype(np.float64) * 1e-9
+
+    noise = imu_noise(seq) if use_imu else None
+    if use_imu and noise is None:
+        faults.warn("missing_imu", "%s has no IMU log: running without IMU (visual-barometric, scale from pressure only)", sequence_path)
+    depth = depth_sensor(seq) if use_pressure else None
+    if use_pressure and depth is None:
+        faults.warn("missing_pressure", "%s has no pressure log: running without the depth factor", sequence_path)
+    if noise is not None:
+        for a, b in imu_gaps(seq.imu, noise.rate_hz):
+            faults.warn("imu_gap", "IMU gap of %.2f s at t=%.2f s: the state is propagated across it with grown covariance", b - a, a)
+    if depth is not None:
+        for a, b in depth.spike_events():
+            faults.warn("pressure_spike", "pressure spike at t=%.2f-%.2f s: readings ignored (Huber-robust depth factor)", a, b)
+
+    matcher_obj = load_matcher(matcher)
+    tracker = KeyframeTracker(matcher_obj, K, width, height)
+    smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
+                                depth.lever_arm if depth is not None else None)
+    kf = KeyframeLog()
+    frame_state = np.full(n_frames, LOST, dtype=object)
+    thumbs = []
+    gyro = GyroRotation(seq.imu) if noise is not None else None
+    R_bs = T_bs[:3, :3]
+    R_bi = noise.T_BS[:3, :3] if noise is not None else np.eye(3)  # body <- IMU axes
+
+    t_wall = time.perf_counter()
+    bar = tqdm(total=n_frames, desc="marvo run", unit="frame", disable=not progress, dynamic_ncols=True)
+    lost_run = False
+    k = -1
+    for i in range(n_frames):
+        t = float(times[i])
+        image = _read_frame(seq, i, faults)
+        if k < 0:
+            if image is not None:
+                k = 0
+                _initialise(smoother, seq, noise, depth, T_bs, t, faults)
+                tracker.set_keyframe(image, t)
+                if gyro is not None:
+                    gyro.reset(t, smoother.estimates[0].bias.gyroscope())
+                kf.add(k, i, t, FrameTrack(state="ok"), None, smoother)
+                thumbs.append(_thumbnail(image))
+                frame_state[i] = "ok"
+            bar.update(1)
+            continue
+        R_prior = None
+        if gyro is not None:
+            # gyro rotation keyframe -> frame, in camera axes as the tracker wants it (X_frame = R X_kf + t)
+            R_b = R_bi @ gyro.advance(t) @ R_bi.T
+            R_prior = (R_bs.T @ R_b @ R_bs).T
+        track = tracker.track(image, R_prior) if image is not None else FrameTrack(state=LOST)
+        frame_state[i] = track.state
+        if track.state == LOST and not lost_run:
+            faults.warn("tracking_lost", "visual tracking lost at t=%.2f s (frame %d): IMU and pressure carry the state", t, i)
+        elif track.state != LOST and lost_run:
+            log.info("visual tracking re-initialised at t=%.2f s (frame %d)", t, i)
+        lost_run = track.state == LOST
+        last = i == n_frames - 1
+        if tracker.keyframe_due(track, t) or (last and image is not None) or (last and t > kf.times[-1]):
+            k += 1
+            pim = None
+            if noise is not None:
+                pim = smoother.new_preintegration()
+                preintegrate(pim, seq.imu, kf.times[-1], t)
+            u_pred = _predicted_camera_motion(smoother, pim, T_bs) if pim is not None else None
+            cons = make_constraint(track, k - 1, k, kf, K, tracker.cfg, u_predicted=u_pred)
+            z = depth.z_at(t) if depth is not None else None
+            t0 = time.perf_counter()
+            smoother.add_keyframe(k, t, pim, [cons] if cons is not None else [], z_meas=z,
+                                  z_sigma=depth.sigma if depth is not None else 0.05)
+            backend_ms = (time.perf_counter() - t0) * 1e3
+            kf.add(k, i, t, track, cons, smoother, backend_ms=backend_ms)
+            if image is not None:
+                tracker.set_keyframe(image, t)
+            if gyro is not None:
+                gyro.reset(t, smoother.estimates[k].bias.gyroscope())
+            thumbs.append(_thumbnail(image) if image is not None else None)
+        elapsed = time.perf_counter() - t_wall
+        bar.set_postfix(rtf=f"{(t - times[0]) / max(elapsed, 1e-9):.2f}", kf=k + 1, state=track.state)
+        bar.update(1)
+    bar.close()
+    if k < 0:
+        raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
+    wall_s = time.perf_counter() - t_wall
+
+    kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(T_bs))).matrix() for j in kf.ids])
+    kf_t = np.array(kf.times)
+    loops = []
+    pgo_info = {"method": None}
+    if use_pgo and len(kf.ids) > 2:
+        from marvo.odometry.loop_closure import detect_loops
+        from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph
+
+        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher_obj, K)
+        graph = build_pose_graph(kf.ids, kf_T_cam, loops)
+        if loops:
+            kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_T_cam, _kf_depths(depth, kf_t), T_bs, depth)
+    from marvo.odometry.pose_graph import build_pose_graph, write_pose_graphs
+
+    write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
+    frame_T = interpolate_poses(kf_t, kf_T_cam, times)
+    write_poses_tum(out / "trajectory.tum", times, frame_T)
+    write_poses_tum(out / "keyframes.tum", kf_t, kf_T_cam)
+    write_jsonl(out / "log.jsonl", kf.rows)
+
+    duration = float(times[-1] - times[0]) if n_frames > 1 else 0.0
+    backend = np.array(kf.backend_ms) if kf.backend_ms else np.zeros(1)
+    states = {s: int(np.sum(frame_state == s)) for s in ("ok", "degraded", "lost")}
+    summary = {
+        "sequence": str(sequence_path), "frames": n_frames, "keyframes": len(kf.ids),
+        "matcher": getattr(matcher_obj, "name", str(matcher)), "imu": noise is not None, "pressure": depth is not None,
+        "pgo": pgo_info, "loops": len(loops), "wall_s": wall_s, "duration_s": duration,
+        "real_time_factor": duration / max(wall_s, 1e-9),
+        "backend_ms_p50": float(np.percentile(backend, 50)), "backend_ms_p95": float(np.percentile(backend, 95)),
+        "tracking": states, "faults": faults.counts,
+    }
+    if seq.groundtruth is not None:
+        from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
+
+        summary["metrics"] = write_run_report(out, seq, viz=viz)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    seq.close()
+    return summary
+
+
+def _predicted_camera_motion(smoother: KeyframeSmoother, pim, T_bs: np.ndarray) -> np.ndarray:
+    """IMU-predicted position of the new keyframe's camera in the last keyframe's camera (metres)."""
+    prev = smoother.estimates[smoother.last_keyframe]
+    nav = pim.predict(gtsam.NavState(prev.pose, prev.velocity), prev.bias)
+    Tbs = gtsam.Pose3(T_bs)
+    return np.asarray(prev.pose.compose(Tbs).between(nav.pose().compose(Tbs)).translation())
+
+
+def _kf_depths(depth, kf_t):
+    if depth is None:
+        return None
+    return [depth.z_at(t) for t in kf_t]
+
+
+def _thumbnail(image: np.ndarray) -> np.ndarray:
+    """A 32x24 zero-mean unit-norm grayscale thumbnail: the appearance descriptor for loop candidates."""
+    import cv2
+
+    g = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
+    small = cv2.resize(g, (32, 24), interpolation=cv2.INTER_AREA).astype(np.float32).ravel()
+    small -= small.mean()
+    return small / max(float(np.linalg.norm(small)), 1e-6)
+
+
+def _initialise(smoother: KeyframeSmoother, seq: Sequence, noise, depth, T_bs, t: float, faults: _Faults) -> None:
+    """First keyframe: attitude and gyro bias from a still IMU window, position z from pressure."""
+    bias = gtsam.imuBias.ConstantBias()
+    if noise is not None:
+        init = static_initialisation(seq.imu, t, R_bi=noise.T_BS[:3, :3])
+        if not init.low_motion:
+            faults.warn("no_static_window", "no still IMU window near t=%.2f s: gravity taken from the stillest second (%.2f-%.2f s)",
+                        t, *init.window)
+        R_wb = init.R_wb
+        # a still window's mean gyro is the bias; a moving one's is mostly the turn rate, so the bias
+        # then starts at zero and is left to the smoother (with a wider prior)
+        if init.low_motion:
+            bias = gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)
+        else:
+            smoother.cfg.prior_gyro_bias_sigma = MOVING_START_GYRO_BIAS_SIGMA
+    else:
+        # without an IMU the body is assumed level at the start: there is no gravity to tell otherwise
+        R_wb = np.eye(3)
+    z = depth.z_at(t, half_window=0.5) if depth is not None else None
+    p = np.array([0.0, 0.0, 0.0 if z is None else z])
+    if z is not None:
+        p[2] -= (R_wb @ depth.lever_arm)[2]
+    est = KeyframeEstimate(t=t, pose=gtsam.Pose3(gtsam.Rot3(R_wb), p), velocity=np.zeros(3), bias=bias)
+    smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05)
+
+
+def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False) -> int:
+    """CLI handler of ``marvo run``."""
+    logging.basicConfig(level=logging.INFO, format="marvo: %(levelname)s: %(message)s")
+    summary = run_sequence(sequence, out, matcher=matcher, use_imu=not no_imu, use_pressure=not no_pressure,
+                           use_pgo=not no_pgo, viz=viz)
+    msg = (f"{summary['frames']} frames, {summary['keyframes']} keyframes, {summary['loops']} loops, "
+           f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")
+    if "metrics" in summary:
+        m = summary["metrics"]
+        msg += f"; ATE {m['ate_se3_m']:.3f} m (SE3), {m['ate_sim3_m']:.3f} m (Sim3), drift {m['drift_pct']:.2f} %"
+    print(f"marvo run: {msg}; outputs in {out}")
+    return 0

@@ -1,0 +1,144 @@
+"""The keyframe pose graph: SE(3) g2o export, its SE(2) projection for RL-PGO, and its optimisation.
+
+Vertices are keyframe camera poses in the world; edges are the smoother's consecutive relative poses and
+the verified loops. The SE(2) projection keeps x, y, yaw; roll, pitch and z are written aside
+(``pose_graph_se2_aside.txt``) so a refined SE(2) graph can be lifted back to SE(3).
+"""
+from __future__ import annotations
+
+import importlib
+import logging
+from pathlib import Path
+
+import gtsam
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from marvo.io.atomic import atomic_open
+from marvo.io.posegraph import PoseGraph2D, PoseGraph3D, write_g2o
+
+log = logging.getLogger("marvo.odometry")
+
+#: odometry edge sigmas: rotation (rad), translation (m) = base + fraction of the step
+ODOM_SIGMA_ROT = np.radians(0.3)
+ODOM_SIGMA_TRANS_BASE = 0.01
+ODOM_SIGMA_TRANS_FRAC = 0.02
+
+
+def _to7(T: np.ndarray) -> np.ndarray:
+    return np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_quat()]
+
+
+def _from7(v: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat(v[3:7]).as_matrix()
+    T[:3, 3] = v[:3]
+    return T
+
+
+def build_pose_graph(kf_ids: list[int], kf_T_cam: np.ndarray, loops: list) -> PoseGraph3D:
+    """Keyframe graph: odometry edges between consecutive keyframes plus loop edges."""
+    n = len(kf_ids)
+    edges, meas, info = [], [], []
+    for a in range(n - 1):
+        rel = np.linalg.inv(kf_T_cam[a]) @ kf_T_cam[a + 1]
+        st = ODOM_SIGMA_TRANS_BASE + ODOM_SIGMA_TRANS_FRAC * float(np.linalg.norm(rel[:3, 3]))
+        edges.append((a, a + 1))
+        meas.append(_to7(rel))
+        info.append(np.diag(np.r_[np.full(3, 1 / st**2), np.full(3, 1 / ODOM_SIGMA_ROT**2)]))
+    for lc in loops:
+        if abs(lc.j - lc.i) == 1:
+            continue  # already an odometry edge
+        edges.append((lc.i, lc.j))
+        meas.append(_to7(lc.T_ij))
+        info.append(lc.information)
+    return PoseGraph3D(ids=np.asarray(kf_ids, np.int64), poses=np.array([_to7(T) for T in kf_T_cam]),
+                       edges=np.asarray(edges, np.int64).reshape(-1, 2), measurements=np.asarray(meas).reshape(-1, 7),
+                       information=np.asarray(info).reshape(-1, 6, 6))
+
+
+def _yaw(R: np.ndarray) -> float:
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def project_se2(graph: PoseGraph3D) -> tuple[PoseGraph2D, np.ndarray]:
+    """(SE(2) graph of x, y, yaw; aside (N, 3) of z, roll, pitch) of an SE(3) pose graph.
+
+    An edge's planar measurement is the planar offset from vertex i's current pose to where the SE(3)
+    measurement puts vertex j; its information is the (x, y, yaw) block of the SE(3) information.
+    """
+    T = np.array([_from7(p) for p in graph.poses])
+    poses2 = np.array([[Ti[0, 3], Ti[1, 3], _yaw(Ti[:3, :3])] for Ti in T])
+    eul = Rotation.from_matrix(T[:, :3, :3]).as_euler("ZYX")  # yaw, pitch, roll
+    aside = np.column_stack([T[:, 2, 3], eul[:, 2], eul[:, 1]])
+    meas2, info2 = [], []
+    for (i, j), m, I6 in zip(graph.edges, graph.measurements, graph.information):
+        Tj = T[i] @ _from7(m)
+        yi = poses2[i, 2]
+        c, s = np.cos(yi), np.sin(yi)
+        d = Tj[:2, 3] - T[i][:2, 3]
+        dth = np.arctan2(np.sin(_yaw(Tj[:3, :3]) - yi), np.cos(_yaw(Tj[:3, :3]) - yi))
+        meas2.append([c * d[0] + s * d[1], -s * d[0] + c * d[1], dth])
+        sel = [0, 1, 5]
+        info2.append(I6[np.ix_(sel, sel)])
+    g2 = PoseGraph2D(ids=graph.ids.copy(), poses=poses2, edges=graph.edges.copy(),
+                     measurements=np.asarray(meas2).reshape(-1, 3), information=np.asarray(info2).reshape(-1, 3, 3))
+    return g2, aside
+
+
+def write_pose_graphs(out: Path, graph: PoseGraph3D) -> None:
+    """pose_graph.g2o (SE(3)), pose_graph_se2.g2o and pose_graph_se2_aside.txt (id z roll pitch)."""
+    write_g2o(out / "pose_graph.g2o", graph)
+    g2, aside = project_se2(graph)
+    write_g2o(out / "pose_graph_se2.g2o", g2)
+    with atomic_open(out / "pose_graph_se2_aside.txt", "w") as f:
+        f.write("# id z roll pitch (rad): the parts of each SE(3) vertex the SE(2) graph leaves out\n")
+        for vid, (z, r, p) in zip(graph.ids, aside):
+            f.write(f"{int(vid)} {z:.9g} {r:.9g} {p:.9g}\n")
+
+
+def _gtsam_info(I6: np.ndarray) -> np.ndarray:
+    """g2o (x y z rx ry rz) information reordered to GTSAM's Pose3 tangent (rx ry rz x y z)."""
+    perm = [3, 4, 5, 0, 1, 2]
+    return I6[np.ix_(perm, perm)]
+
+
+def optimise_pose_graph(graph: PoseGraph3D, kf_T_cam: np.ndarray, kf_z: list | None, T_bs: np.ndarray,
+                        depth) -> tuple[np.ndarray, dict]:
+    """Optimised keyframe camera poses (N,4,4) and what was done.
+
+    Uses ``marvo.pgo.optimize.optimize_pose_graph_3d`` (RL-PGO) when that room provides it; otherwise
+    GTSAM Levenberg-Marquardt on the SE(3) graph, with the depth readings as unary factors so closing a
+    loop cannot bend the depth profile the pressure sensor measured.
+    """
+    try:
+        pgo = importlib.import_module("marvo.pgo.optimize")
+        optimise_3d = getattr(pgo, "optimize_pose_graph_3d")
+    except (ImportError, AttributeError):
+        optimise_3d = None
+    if optimise_3d is not None:
+        result = optimise_3d(graph, "default")
+        poses = getattr(result, "poses", result)
+        return np.array([_from7(p) for p in np.asarray(poses)]), {"method": "marvo.pgo default"}
+    from marvo.odometry.factors import depth_factor, huber
+
+    fg = gtsam.NonlinearFactorGraph()
+    values = gtsam.Values()
+    for a, T in enumerate(kf_T_cam):
+        values.insert(a, gtsam.Pose3(T))
+    fg.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(kf_T_cam[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-4)))
+    for (i, j), m, I6 in zip(graph.edges, graph.measurements, graph.information):
+        noise = gtsam.noiseModel.Gaussian.Information(_gtsam_info(I6))
+        fg.add(gtsam.BetweenFactorPose3(int(i), int(j), gtsam.Pose3(_from7(m)), huber(noise)))
+    if kf_z is not None and depth is not None:
+        # the pressure sensor seen from the camera: T_CB applied to its body position
+        lever_cam = (np.linalg.inv(T_bs) @ np.r_[depth.lever_arm, 1.0])[:3]
+        for a, z in enumerate(kf_z):
+            if z is not None:
+                fg.add(depth_factor(a, z, lever_cam, huber(gtsam.noiseModel.Isotropic.Sigma(1, depth.sigma))))
+    before = fg.error(values)
+    result = gtsam.LevenbergMarquardtOptimizer(fg, values).optimize()
+    after = fg.error(result)
+    log.info("pose graph (GTSAM LM): error %.4g -> %.4g", before, after)
+    return np.array([result.atPose3(a).matrix() for a in range(len(kf_T_cam))]), {
+        "method": "gtsam-lm", "error_before": before, "error_after": after}
