@@ -39,13 +39,13 @@ def _camera_info(ts, t_ns, ros1):
 
 
 def write_bag(path, ros1=False, n_frames=5, compressed=False, encoding="rgb8", with_info=True,
-              pressure="fluid", depth_m=None, extra_image_topic=None, kpa=False):
+              pressure="fluid", depth_m=None, extra_image_topic=None, kpa=False, depth_encoding=None):
     """Write a small bag; returns the images (RGB or mono as decoded), IMU rows and pressure [Pa]."""
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     serialize = (lambda m, t: ts.serialize_ros1(m, t)) if ros1 else (lambda m, t: ts.serialize_cdr(m, t))
     writer = Writer1(path) if ros1 else Writer2(path, version=9)
     rng = np.random.default_rng(7)
-    images, imu_rows, pressures = [], [], []
+    images, imu_rows, pressures, depths = [], [], [], []
     with writer:
         img_type = "sensor_msgs/msg/CompressedImage" if compressed else "sensor_msgs/msg/Image"
         topics = {"/cam/image_raw": img_type, "/imu": "sensor_msgs/msg/Imu"}
@@ -53,6 +53,8 @@ def write_bag(path, ros1=False, n_frames=5, compressed=False, encoding="rgb8", w
             topics[extra_image_topic] = "sensor_msgs/msg/Image"
         if with_info:
             topics["/cam/camera_info"] = "sensor_msgs/msg/CameraInfo"
+        if depth_encoding:
+            topics["/cam/depth/image_raw"] = "sensor_msgs/msg/Image"
         if pressure == "fluid":
             topics["/pressure"] = "sensor_msgs/msg/FluidPressure"
         elif pressure == "depth":
@@ -107,9 +109,18 @@ def write_bag(path, ros1=False, n_frames=5, compressed=False, encoding="rgb8", w
             writer.write(conns["/cam/image_raw"], t + 1_000_000, serialize(msg, msg.__msgtype__))
             if extra_image_topic:
                 writer.write(conns[extra_image_topic], t + 2_000_000, serialize(msg, msg.__msgtype__))
+            if depth_encoding:
+                mm = rng.integers(0, 9000, (H, W)).astype(np.uint16)
+                raw = mm if depth_encoding == "16UC1" else (mm / 1000.0).astype(np.float32)
+                msg = Image(header=_header(ts, t + 5_000_000, ros1), height=H, width=W, encoding=depth_encoding,
+                            is_bigendian=0, step=W * raw.itemsize, data=raw.view(np.uint8).ravel())
+                writer.write(conns["/cam/depth/image_raw"], t + 6_000_000, serialize(msg, "sensor_msgs/msg/Image"))
+                depths.append(mm / 1000.0)
             if with_info:
                 writer.write(conns["/cam/camera_info"], t, serialize(_camera_info(ts, t, ros1),
                                                                      "sensor_msgs/msg/CameraInfo"))
+    if depth_encoding:
+        return images, np.asarray(imu_rows), np.asarray(pressures), depths
     return images, np.asarray(imu_rows), np.asarray(pressures)
 
 
@@ -191,3 +202,16 @@ def test_error_unreadable_bag(tmp_path):
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\n" + b"\x00" * 64)
     with pytest.raises(MarvoError, match="unreadable bag"):
         Sequence.open(tmp_path / "junk.bag")
+
+
+@pytest.mark.parametrize("ros1, encoding", [(False, "16UC1"), (True, "32FC1")])
+def test_depth_image_topic_pairs_with_colour_frames(tmp_path, ros1, encoding):
+    path = tmp_path / ("d.bag" if ros1 else "d")
+    images, imu_rows, _, depths = write_bag(path, ros1=ros1, depth_encoding=encoding)
+    with Sequence.open(path) as seq:
+        assert seq.frames.has_depth and seq.frames.topic == "/cam/image_raw"  # the depth topic is not the camera
+        _check_common(seq, images, imu_rows)
+        for k in range(len(seq)):
+            np.testing.assert_allclose(seq.depth(k), depths[k], rtol=1e-6)
+    with pytest.raises(MarvoError, match="fix depth_image_topic"):
+        Sequence.open(path, depth_image_topic="/imu")

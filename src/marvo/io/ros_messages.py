@@ -65,6 +65,27 @@ def decode_image(msg: object, msgtype: str, source: str) -> np.ndarray:
     return to_uint8(img, source)
 
 
+def decode_depth_image(msg: object, source: str) -> np.ndarray:
+    """``(H, W)`` float32 metres of a depth Image: 16UC1/mono16 millimetres or 32FC1 metres; 0 = no hit."""
+    encoding = str(msg.encoding).lower()
+    dtypes = {"16uc1": (np.uint16, 1e-3), "mono16": (np.uint16, 1e-3), "32fc1": (np.float32, 1.0)}
+    if encoding not in dtypes:
+        raise MarvoError(f"{source}: depth encoding {msg.encoding!r} is not supported; publish 16UC1 (mm) or "
+                         f"32FC1 (m)")
+    dtype, to_metres = dtypes[encoding]
+    h, w, step = int(msg.height), int(msg.width), int(msg.step)
+    itemsize = np.dtype(dtype).itemsize
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if step < w * itemsize or data.size < h * step:
+        raise MarvoError(f"{source}: depth image of {w}x{h} has step {step} and {data.size} bytes; "
+                         f"the message is truncated or its header wrong")
+    order = ">" if int(getattr(msg, "is_bigendian", 0)) else "<"
+    rows = np.ascontiguousarray(data[:h * step].reshape(h, step)[:, :w * itemsize])
+    depth = rows.view(np.dtype(dtype).newbyteorder(order)).reshape(h, w).astype(np.float32) * np.float32(to_metres)
+    depth[~np.isfinite(depth) | (depth < 0)] = 0.0
+    return depth
+
+
 def camera_info_intrinsics(msg: object) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """``(K (3, 3), distortion (k,), (w, h))`` of a CameraInfo message."""
     K = np.asarray(getattr(msg, "k", getattr(msg, "K", None)), dtype=np.float64).reshape(3, 3)

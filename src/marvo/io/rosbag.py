@@ -2,8 +2,9 @@
 
 Topics are found by message type unless named: an image (``sensor_msgs/Image`` or ``CompressedImage``), an
 IMU (``sensor_msgs/Imu``), a pressure (``sensor_msgs/FluidPressure``, Pa) or a depth (``std_msgs/Float64`` or
-``Float32``, metres below the surface, turned into absolute pressure with the water density), and a
-``CameraInfo``. Opening reads every message once to index the frames; images are then decoded one at a time.
+``Float32``, metres below the surface, turned into absolute pressure with the water density), a
+``CameraInfo``, and optionally a depth image topic (16UC1 mm or 32FC1 m) for ``depth(i)``. Opening reads
+every message once to index the frames; images are then decoded one at a time.
 """
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ from marvo.io.calibration import (SEAWATER_DENSITY_KG_M3, STANDARD_ATMOSPHERE_PA
                                   CameraCalibration, intrinsics_to_K, read_camera_yaml, read_imu_yaml)
 from marvo.io.frames import Frame, FrameSource
 from marvo.io.images import check_size, convert_image
-from marvo.io.ros_messages import camera_info_intrinsics, decode_image, stamp_ns
+from marvo.io.ros_messages import camera_info_intrinsics, decode_depth_image, decode_image, stamp_ns
 from marvo.io.sequence import Sequence
-from marvo.io.tables import check_timestamps_ns
+from marvo.io.tables import check_timestamps_ns, nearest_within
 from marvo.io.units import check_absolute_pressure, check_accel_units, check_depth_positive_down
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
@@ -27,6 +28,8 @@ IMU_TYPES = ("sensor_msgs/msg/Imu",)
 PRESSURE_TYPES = ("sensor_msgs/msg/FluidPressure",)
 DEPTH_TYPES = ("std_msgs/msg/Float64", "std_msgs/msg/Float32")
 CAMERA_INFO_TYPES = ("sensor_msgs/msg/CameraInfo",)
+# Depth images pair with colour frames by nearest stamp within this, the tolerance of TUM's associate.py.
+MAX_DEPTH_ASSOCIATION_NS = 20_000_000
 
 
 def _open_reader(path: Path):
@@ -94,13 +97,35 @@ class BagFrameSource(FrameSource):
     def describe(self, i: int) -> str:
         return f"{self.path}:{self.topic} frame {i} (t = {int(self.timestamps_ns[self._index(i)])} ns)"
 
-    def _load_image(self, i: int, mode: str) -> np.ndarray:
-        t = int(self.bag_ns[i])
-        for connection, _, raw in self.reader.messages(connections=self.connections, start=t, stop=t + 1):
+    def _message(self, connections, bag_t: int, stamp: int, what: str):
+        for connection, _, raw in self.reader.messages(connections=connections, start=bag_t, stop=bag_t + 1):
             msg = self.reader.deserialize(raw, connection.msgtype)
-            if stamp_ns(msg, t) == int(self.timestamps_ns[i]):
-                return convert_image(decode_image(msg, connection.msgtype, self.describe(i)), mode, self.describe(i))
-        raise MarvoError(f"{self.describe(i)}: message vanished from the bag since it was opened; reopen it")
+            if stamp_ns(msg, bag_t) == stamp:
+                return msg, connection.msgtype
+        raise MarvoError(f"{self.path}: {what} at t = {stamp} ns vanished from the bag since it was opened; reopen it")
+
+    def _load_image(self, i: int, mode: str) -> np.ndarray:
+        msg, msgtype = self._message(self.connections, int(self.bag_ns[i]), int(self.timestamps_ns[i]), "image")
+        return convert_image(decode_image(msg, msgtype, self.describe(i)), mode, self.describe(i))
+
+    def attach_depth(self, topic: str, stamps_ns: np.ndarray, bag_ns: np.ndarray) -> None:
+        """Pair each frame with the nearest depth image of ``topic`` within ``MAX_DEPTH_ASSOCIATION_NS``."""
+        order = np.argsort(stamps_ns, kind="stable")
+        self.depth_topic = topic
+        self.depth_connections = [c for c in self.reader.connections if c.topic == topic]
+        self.depth_stamps, self.depth_bag_ns = stamps_ns[order], bag_ns[order]
+        self.depth_of_frame = nearest_within(self.timestamps_ns, self.depth_stamps, MAX_DEPTH_ASSOCIATION_NS)
+        self.has_depth = bool(np.any(self.depth_of_frame >= 0))
+
+    def depth(self, i: int) -> np.ndarray | None:
+        if not self.has_depth or self.depth_of_frame[self._index(i)] < 0:
+            return None
+        k = int(self.depth_of_frame[self._index(i)])
+        msg, _ = self._message(self.depth_connections, int(self.depth_bag_ns[k]), int(self.depth_stamps[k]), "depth")
+        source = f"{self.path}:{self.depth_topic} (t = {int(self.depth_stamps[k])} ns)"
+        depth = decode_depth_image(msg, source)
+        check_size(depth, self.expected_hw, source, "depth map")
+        return depth
 
     def iter_images(self, mode: str = "native") -> Iterator[Frame]:
         if not self.in_bag_order:
@@ -116,7 +141,8 @@ class BagFrameSource(FrameSource):
         self.reader.close()
 
 
-def _camera(path: Path, reader, frames: BagFrameSource, intrinsics, camera_yaml, camera_info_topic) -> CameraCalibration:
+def _camera(path: Path, reader, frames: BagFrameSource, intrinsics, camera_yaml,
+            camera_info_topic) -> CameraCalibration:
     first = frames._load_image(0, "native")
     resolution = (first.shape[1], first.shape[0])
     rate = 1e9 / float(np.median(np.diff(frames.timestamps_ns))) if len(frames) > 1 else 0.0
@@ -162,9 +188,22 @@ def _pressure(path: Path, reader, pressure_topic, depth_topic, water_density, at
     return None, None
 
 
+def _depth_image_topic(reader, path: Path, image_topic: str, given: str | None) -> str | None:
+    """The depth image topic: ``given`` (checked), else the one other Image topic named like "depth"."""
+    if given is None:
+        others = [t for t, info in reader.topics.items()
+                  if info.msgtype == "sensor_msgs/msg/Image" and t != image_topic and "depth" in t.lower()]
+        return others[0] if len(others) == 1 else None
+    if given not in reader.topics or reader.topics[given].msgtype != "sensor_msgs/msg/Image":
+        raise MarvoError(f"{path}: no sensor_msgs/Image topic {given!r}; image topics are "
+                         f"{sorted(t for t, i in reader.topics.items() if i.msgtype in IMAGE_TYPES)}; "
+                         f"fix depth_image_topic")
+    return given
+
+
 def open_rosbag(path: Path, kind: str, image_topic=None, imu_topic=None, pressure_topic=None, depth_topic=None,
-                camera_info_topic=None, intrinsics=None, camera_yaml=None, imu_yaml=None, water_density=None,
-                atmospheric_pressure=None, **options) -> Sequence:
+                camera_info_topic=None, depth_image_topic=None, intrinsics=None, camera_yaml=None, imu_yaml=None,
+                water_density=None, atmospheric_pressure=None, **options) -> Sequence:
     """Open a ROS1 or ROS2 bag (see the module docstring for the topics and options)."""
     given = sorted(k for k, v in options.items() if v is not None)
     if given:
@@ -180,6 +219,11 @@ def open_rosbag(path: Path, kind: str, image_topic=None, imu_topic=None, pressur
                                 np.asarray([b for _, b in index], dtype=np.int64))
         cam0 = _camera(path, reader, frames, intrinsics, camera_yaml, camera_info_topic)
         frames.expected_hw = (cam0.height, cam0.width)
+        d_image_topic = _depth_image_topic(reader, path, topic, depth_image_topic)
+        if d_image_topic is not None:
+            d_index = [(t, b) for t, b, _ in _read_stream(reader, d_image_topic)]
+            frames.attach_depth(d_image_topic, np.asarray([t for t, _ in d_index], dtype=np.int64),
+                                np.asarray([b for _, b in d_index], dtype=np.int64))
         imu = imu_params = None
         i_topic = _pick_topic(reader, path, imu_topic, IMU_TYPES, "imu_topic")
         if i_topic is not None:

@@ -97,7 +97,7 @@ class Sequence:
         Options (all optional): ``intrinsics`` (fx, fy, cx, cy) and ``camera_yaml`` (a cam0-style
         sensor.yaml) for TUM RGB-D folders and bags; ``depth_scale`` (TUM depth units per metre, default
         5000); for bags ``image_topic``, ``imu_topic``, ``pressure_topic``, ``depth_topic``, ``camera_info_topic``,
-        ``imu_yaml``, ``water_density`` [kg/m^3] and ``atmospheric_pressure`` [Pa].
+        ``depth_image_topic``, ``imu_yaml``, ``water_density`` [kg/m^3] and ``atmospheric_pressure`` [Pa].
         """
         kind, root = detect_format(path)
         # Loaders import this module for the class, so they are imported here, when first needed.

@@ -30,6 +30,17 @@ def ns_to_seconds(t_ns: np.ndarray) -> np.ndarray:
     return (t_ns // 1_000_000_000).astype(np.float64) + (t_ns % 1_000_000_000).astype(np.float64) * 1e-9
 
 
+def nearest_within(t_query: np.ndarray, t_ref: np.ndarray, max_ns: int) -> np.ndarray:
+    """For each query time the index of the nearest sorted ``t_ref`` time within ``max_ns``, else -1."""
+    t_query, t_ref = np.asarray(t_query, dtype=np.int64), np.asarray(t_ref, dtype=np.int64)
+    if not len(t_ref):
+        return np.full(len(t_query), -1)
+    right = np.clip(np.searchsorted(t_ref, t_query), 0, len(t_ref) - 1)
+    left = np.maximum(right - 1, 0)
+    nearest = np.where(np.abs(t_ref[left] - t_query) <= np.abs(t_ref[right] - t_query), left, right)
+    return np.where(np.abs(t_ref[nearest] - t_query) <= max_ns, nearest, -1)
+
+
 def check_timestamps_ns(t_ns: np.ndarray, path: Path, line_numbers: list[int] | None = None) -> None:
     """Refuse unsorted or duplicate timestamps, and integer columns that are seconds or ms in disguise."""
     if t_ns.size < 2:

@@ -16,7 +16,7 @@ from marvo.io.calibration import CameraCalibration, camera_from_dict, intrinsics
 from marvo.io.frames import FileFrameSource
 from marvo.io.images import read_image
 from marvo.io.sequence import Sequence
-from marvo.io.tables import check_seconds_steps, check_timestamps_ns, parse_seconds_ns
+from marvo.io.tables import check_seconds_steps, check_timestamps_ns, nearest_within, parse_seconds_ns
 from marvo.io.trajectory import groundtruth_from_tum
 from marvo.io.yamlfile import read_yaml
 
@@ -99,18 +99,6 @@ def _camera(root: Path, intrinsics, camera_yaml, resolution: tuple[int, int], ra
     return CameraCalibration(K=K, distortion=dist, resolution=resolution, rate_hz=rate_hz, T_BS=np.eye(4))
 
 
-def _associate(rgb_t: np.ndarray, depth_t: np.ndarray, depth_paths: list[Path]) -> list[Path | None]:
-    """For each colour frame the nearest depth frame within ``MAX_ASSOCIATION_NS``, else None."""
-    if not len(depth_t):
-        return [None] * len(rgb_t)
-    right = np.clip(np.searchsorted(depth_t, rgb_t), 1, len(depth_t) - 1) if len(depth_t) > 1 else np.zeros(
-        len(rgb_t), dtype=int)
-    left = np.maximum(right - 1, 0)
-    nearest = np.where(np.abs(depth_t[left] - rgb_t) <= np.abs(depth_t[right] - rgb_t), left, right)
-    close = np.abs(depth_t[nearest] - rgb_t) <= MAX_ASSOCIATION_NS
-    return [depth_paths[k] if ok else None for k, ok in zip(nearest, close)]
-
-
 def open_tum_rgbd(root: Path, intrinsics=None, camera_yaml=None, depth_scale: float | None = None,
                   **options) -> Sequence:
     """Open a TUM RGB-D folder; ``depth_scale`` is depth units per metre (TUM: 5000)."""
@@ -127,7 +115,8 @@ def open_tum_rgbd(root: Path, intrinsics=None, camera_yaml=None, depth_scale: fl
     depth_paths = None
     if (root / "depth.txt").is_file():
         depth_t, depth_files = read_file_list(root / "depth.txt")
-        depth_paths = _associate(rgb_t, depth_t, depth_files)
+        nearest = nearest_within(rgb_t, depth_t, MAX_ASSOCIATION_NS)
+        depth_paths = [depth_files[k] if k >= 0 else None for k in nearest]
     scale = TUM_DEPTH_UNITS_PER_METRE if depth_scale is None else float(depth_scale)
     if not scale > 0:
         raise MarvoError(f"{root}: depth_scale {depth_scale} must be positive (depth units per metre)")
