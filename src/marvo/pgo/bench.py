@@ -1,0 +1,161 @@
+"""``marvo bench pgo``: final cost F and wall time of every method on the real graphs of
+``../shared/data/posegraph`` and on noisy variants (extra rotation noise, like M3500a/b/c).
+
+Rows go to ``--json`` and to the ``## Pose-graph optimisation`` section of BENCHMARKS.md (unless
+``--no-write``), with a check of the issue's targets computed from the rows themselves.
+"""
+from __future__ import annotations
+
+import json as json_lib
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from marvo.errors import MarvoError
+from marvo.io.atomic import atomic_write_text
+from marvo.io.posegraph import PoseGraph3D, read_pose_graph
+from marvo.pgo.generate import with_rotation_noise
+from marvo.pgo.optimize import optimize_3d, optimize_pose_graph_2d
+
+SECTION = "## Pose-graph optimisation"
+DATA = Path(__file__).resolve().parents[3] / ".." / "shared" / "data" / "posegraph"
+RL_VARIANTS = {  # bench name -> options for rl_refine_rotations
+    "rl+lm b=0.5 select": {"beta": 0.5, "mode": "select"},
+    "rl+lm b=0 select": {"beta": 0.0, "mode": "select"},
+    "rl+lm b=0.5 cycle": {"beta": 0.5, "mode": "cycle"},
+    "rl+lm b=0 cycle": {"beta": 0.0, "mode": "cycle"},
+}
+CLASSICAL = ("gn", "lm", "lago+lm", "shonan+lm")
+
+
+def bench_graphs(quick: bool) -> list[tuple[str, object]]:
+    """(name, graph) pairs: the real files, then rotation-noise variants (seed 0)."""
+    if not DATA.is_dir():
+        raise MarvoError(f"{DATA}: the shared pose graphs are not there; run the benchmark from a checkout "
+                         "beside ../shared/data")
+    rng = np.random.default_rng(0)
+    if quick:
+        fr = read_pose_graph(DATA / "FR079.g2o")
+        return [("w100.graph", read_pose_graph(DATA / "w100.graph")), ("FR079.g2o", fr),
+                ("FR079 +0.2 rad", with_rotation_noise(fr, 0.2, rng))]
+    names = ["w100.graph", "FR079.g2o", "intel.g2o", "M3500.g2o", "parking-garage.g2o"]
+    graphs = [(n, read_pose_graph(DATA / n)) for n in names]
+    m3500 = graphs[3][1]
+    for sigma, tag in ((0.1, "a"), (0.2, "b"), (0.3, "c")):
+        graphs.append((f"M3500{tag} (+{sigma} rad)", with_rotation_noise(m3500, sigma, rng)))
+    graphs.append(("intel +0.1 rad", with_rotation_noise(graphs[2][1], 0.1, rng)))
+    return graphs
+
+
+def _run(graph, method: str, rl_options: dict | None):
+    if isinstance(graph, PoseGraph3D):
+        return optimize_3d(graph, method, rl_options)
+    return optimize_pose_graph_2d(graph, method, rl_options)
+
+
+def run_bench(quick: bool) -> list[dict]:
+    """All rows ``{graph, poses, edges, method, F, seconds}`` (F None and ``error`` set on a failure)."""
+    from marvo.pgo.policy import load_policy
+
+    agent, _ = load_policy()
+    rows = []
+    graphs = bench_graphs(quick)
+    jobs = [(n, g, m, None) for n, g in graphs for m in CLASSICAL]
+    jobs += [(n, g, name, opts) for n, g in graphs for name, opts in RL_VARIANTS.items()]
+    jobs += [(n, g, "default", None) for n, g in graphs]
+    jobs.sort(key=lambda j: [n for n, _ in graphs].index(j[0]))
+    for name, graph, label, opts in tqdm(jobs, desc="bench pgo", unit="run"):
+        method = "rl+lm" if label.startswith("rl+lm") else label
+        rl_options = {**(opts or {}), "agent": agent}
+        t0 = time.perf_counter()
+        try:
+            result = _run(graph, method, rl_options)
+            cost, seconds, error = result.cost, result.seconds, None
+        except MarvoError as e:
+            cost, seconds, error = None, time.perf_counter() - t0, str(e)
+        rows.append({"graph": name, "poses": graph.num_poses, "edges": graph.num_edges, "method": label,
+                     "F": cost, "seconds": round(seconds, 3), "error": error})
+    return rows
+
+
+def check_targets(rows: list[dict]) -> list[str]:
+    """The issue's targets, one line each, judged from the rows."""
+    lines = []
+    by_graph: dict[str, dict[str, dict]] = {}
+    for r in rows:
+        by_graph.setdefault(r["graph"], {})[r["method"]] = r
+    for g, runs in by_graph.items():
+        costs = {m: r["F"] for m, r in runs.items() if r["F"] is not None}
+        best = min(costs.values())
+        d = costs.get("default")
+        ok = d is not None and d <= 1.01 * best
+        lines.append(f"- {g}: default F {d:.6g} vs best {best:.6g} ({min(costs, key=costs.get)}): "
+                     f"{'within 1%' if ok else 'NOT within 1%'}; default F <= lm F: "
+                     f"{'yes' if d is not None and d <= costs['lm'] * (1 + 1e-9) else 'NO'}")
+        if "rad" in g:
+            rl = costs.get("rl+lm b=0.5 select")
+            lines.append(f"  - noisy graph: rl+lm (b=0.5, select) F {rl:.6g} vs lm {costs['lm']:.6g}: "
+                         f"{'lower' if rl is not None and rl < costs['lm'] * (1 - 1e-6) else 'NOT lower'}")
+        if runs["default"]["poses"] >= 3000 and "shonan+lm" in runs:
+            t_d, t_s = runs["default"]["seconds"], runs["shonan+lm"]["seconds"]
+            lines.append(f"  - time: default {t_d:.1f} s vs shonan+lm {t_s:.1f} s: "
+                         f"{'not slower' if t_d <= t_s else 'SLOWER'}")
+    return lines
+
+
+def render_section(rows: list[dict], quick: bool) -> str:
+    cmd = "marvo bench pgo" + (" --quick" if quick else "")
+    methods = list(dict.fromkeys(r["method"] for r in rows))
+    graphs = list(dict.fromkeys(r["graph"] for r in rows))
+    cell = {(r["graph"], r["method"]): r for r in rows}
+    out = [SECTION, "",
+           f"Measured with `nice -n 10 {cmd}` ({time.strftime('%Y-%m-%d')}, {platform.processor() or platform.machine()}, "
+           f"torch threads {torch.get_num_threads()}, CPU shared with other jobs). F = g2o chi2 = 2 x GTSAM error, "
+           "lower is better; time in seconds (wall). Noisy variants add N(0, sigma^2) to every relative rotation "
+           "(seed 0) and start from dead reckoning. RL rows use the shipped policy "
+           "(src/marvo/weights/pgo/policy.pt); `select` = MARVO's edge selection, `cycle` = RL-PGO's cycling "
+           "rotation-only variant.", "",
+           "| graph | poses | edges | " + " | ".join(methods) + " |",
+           "|---|---|---|" + "---|" * len(methods)]
+    for g in graphs:
+        first = next(r for r in rows if r["graph"] == g)
+        vals = []
+        for m in methods:
+            r = cell.get((g, m))
+            vals.append("-" if r is None else ("failed" if r["F"] is None else f"{r['F']:.6g} ({r['seconds']:.1f}s)"))
+        out.append(f"| {g} | {first['poses']} | {first['edges']} | " + " | ".join(vals) + " |")
+    out += ["", "Targets (computed from the rows above):", ""] + check_targets(rows)
+    failures = [f"- {r['graph']} {r['method']}: {r['error']}" for r in rows if r["error"]]
+    if failures:
+        out += ["", "Failures:", ""] + failures
+    return "\n".join(out) + "\n"
+
+
+def write_section(path: Path, section: str) -> None:
+    """Replace (or append) our section of BENCHMARKS.md, leaving every other section as it is."""
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    start = text.find(SECTION + "\n")
+    if start < 0:
+        text = text.rstrip("\n") + "\n\n" + section
+    else:
+        end = text.find("\n## ", start + len(SECTION))
+        rest = "" if end < 0 else "\n" + text[end:].lstrip("\n")
+        text = text[:start] + section + rest
+    atomic_write_text(path, text)
+
+
+def bench_pgo(quick: bool = False, json: str | None = None, no_write: bool = False) -> int:
+    """CLI handler of ``marvo bench pgo``."""
+    torch.set_num_threads(1)
+    rows = run_bench(quick)
+    section = render_section(rows, quick)
+    print(section)
+    if json:
+        atomic_write_text(json, json_lib.dumps(rows, indent=2))
+    if not no_write:
+        write_section(Path(__file__).resolve().parents[3] / "BENCHMARKS.md", section)
+    return 0
