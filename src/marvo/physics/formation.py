@@ -3,7 +3,8 @@ inversion J_hat (Eq. 7) and the radiance correction mask Gamma (Eq. 8).
 
 One batched, differentiable torch implementation on ``(B, C, H, W)`` tensors. Every function also
 accepts numpy arrays in image layout (``J (H, W, 3)``, range ``(H, W)``, coefficients ``(H, W, 3)`` or
-``(3,)``) and then returns numpy arrays in the same layout; that path runs the same torch code.
+``(3,)``) and then returns numpy arrays in the same layout; that path runs the same torch kernels on
+zero-copy views (the formulas are elementwise, so they broadcast in either layout).
 
 Optical depth ``beta * z`` is clamped at ``MAX_OPTICAL_DEPTH`` inside the inversion, so ``exp(beta z)``
 never exceeds ``exp(5) ~ 148``: beyond that the direct signal is below a third of an 8-bit code value and
@@ -45,12 +46,9 @@ def revised_formation(
         ``(B, 3, H, W)`` underwater image, linear RGB (not clipped: the sensor model clips).
     """
     if isinstance(J, np.ndarray):
-        return _numpy_call(revised_formation, [J, rng, beta_D, beta_B, B_inf, W], ["rgb", "map", "rgb", "rgb", "rgb", "rgb"])
+        return _numpy_call(_revised, J, rng, beta_D, beta_B, B_inf, W)
     _check_image(J, "J")
-    direct = J * torch.exp(-beta_D * rng)
-    if W is not None:
-        direct = direct * W
-    return direct + B_inf * (1.0 - torch.exp(-beta_B * rng))
+    return _revised(J, rng, beta_D, beta_B, B_inf, W)
 
 
 def simplified_formation(J: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B_inf: torch.Tensor) -> torch.Tensor:
@@ -60,10 +58,9 @@ def simplified_formation(J: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B
     ``(B, 3, 1, 1)``. Returns ``(B, 3, H, W)``.
     """
     if isinstance(J, np.ndarray):
-        return _numpy_call(simplified_formation, [J, z, beta, B_inf], ["rgb", "map", "rgb", "rgb"])
+        return _numpy_call(_simplified, J, z, beta, B_inf)
     _check_image(J, "J")
-    t = torch.exp(-beta * z)
-    return J * t + B_inf * (1.0 - t)
+    return _simplified(J, z, beta, B_inf)
 
 
 def invert_formation(I: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B_inf: torch.Tensor) -> torch.Tensor:
@@ -73,10 +70,9 @@ def invert_formation(I: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B_inf
     ``simplified_formation`` wherever ``beta z < MAX_OPTICAL_DEPTH``; finite everywhere.
     """
     if isinstance(I, np.ndarray):
-        return _numpy_call(invert_formation, [I, z, beta, B_inf], ["rgb", "map", "rgb", "rgb"])
+        return _numpy_call(_inverted, I, z, beta, B_inf)
     _check_image(I, "I")
-    tau = torch.clamp(beta * z, max=MAX_OPTICAL_DEPTH)
-    return (I - B_inf * (1.0 - torch.exp(-tau))) * torch.exp(tau)
+    return _inverted(I, z, beta, B_inf)
 
 
 def gamma_mask(I: torch.Tensor, J_hat: torch.Tensor, eps: float = 1e-3) -> torch.Tensor:
@@ -84,12 +80,30 @@ def gamma_mask(I: torch.Tensor, J_hat: torch.Tensor, eps: float = 1e-3) -> torch
 
     ``I`` and ``J_hat`` are ``(B, 3, H, W)``; returns ``(B, 1, H, W)``. ``eps`` keeps black pixels finite.
     """
-    if isinstance(I, np.ndarray):
-        return _numpy_call(lambda a, b: gamma_mask(a, b, eps), [I, J_hat], ["rgb", "rgb"])[..., 0]
-    _check_image(I, "I")
     if eps <= 0:
         raise MarvoError(f"gamma_mask: eps={eps} must be positive (it keeps I_c + eps away from zero)")
+    if isinstance(I, np.ndarray):
+        return _numpy_call(lambda a, b: (b / (a + eps)).mean(dim=-1), I, J_hat)
+    _check_image(I, "I")
     return (J_hat / (I + eps)).mean(dim=1, keepdim=True)
+
+
+# Elementwise kernels shared by both layouts.
+def _revised(J, rng, beta_D, beta_B, B_inf, W):
+    direct = J * torch.exp(-beta_D * rng)
+    if W is not None:
+        direct = direct * W
+    return direct + B_inf * (1.0 - torch.exp(-beta_B * rng))
+
+
+def _simplified(J, z, beta, B_inf):
+    t = torch.exp(-beta * z)
+    return J * t + B_inf * (1.0 - t)
+
+
+def _inverted(I, z, beta, B_inf):
+    tau = torch.clamp(beta * z, max=MAX_OPTICAL_DEPTH)
+    return (I - B_inf * (1.0 - torch.exp(-tau))) * torch.exp(tau)
 
 
 def _check_image(x: torch.Tensor, name: str) -> None:
@@ -97,30 +111,27 @@ def _check_image(x: torch.Tensor, name: str) -> None:
         raise MarvoError(f"{name} has shape {tuple(x.shape)}; pass (B, 3, H, W) tensors or (H, W, 3) numpy arrays")
 
 
-def _numpy_call(fn: Callable, args: list, kinds: list[str]) -> np.ndarray:
-    """Run a torch function on numpy image-layout arguments; return ``(H, W, C)`` numpy.
+def _numpy_call(kernel: Callable, image: np.ndarray, *others) -> np.ndarray:
+    """Run a kernel on numpy image-layout arguments (zero-copy torch views); return numpy.
 
-    Computes in float32 when every array is float32 (rendering speed), else in float64.
+    ``image`` is ``(H, W, 3)``; each other argument is ``(H, W, 3)``, ``(3,)``, an ``(H, W)`` range map
+    (given a trailing channel axis so it broadcasts) or None. Computes in float32 when every array is
+    float32 (rendering speed), else in float64.
     """
-    arrays = [None if a is None else np.asarray(a) for a in args]
-    all_single = all(a.dtype == np.float32 for a in arrays if a is not None)
-    dtype = np.float32 if all_single else np.float64
-    tensors = [None if a is None else _to_bchw(np.ascontiguousarray(a, dtype=dtype), kind) for a, kind in zip(arrays, kinds)]
+    image = np.asarray(image)
+    if image.ndim != 3 or image.shape[2] != 3:
+        raise MarvoError(f"image has shape {image.shape}; pass (H, W, 3) numpy arrays or (B, 3, H, W) tensors")
+    arrays = [image] + [None if a is None else np.asarray(a) for a in others]
+    dtype = np.float32 if all(a.dtype == np.float32 for a in arrays if a is not None) else np.float64
+    tensors = []
+    for a in arrays:
+        if a is not None:
+            if a.shape == image.shape[:2]:
+                a = a[..., None]
+            if a.shape not in ((3,), image.shape, image.shape[:2] + (1,)):
+                raise MarvoError(f"array has shape {a.shape} beside an image of {image.shape}; pass (H, W, 3) "
+                                 "images, (H, W) range maps or (3,) per-channel coefficients")
+            a = torch.from_numpy(np.ascontiguousarray(a, dtype=dtype))
+        tensors.append(a)
     with torch.no_grad():
-        out = fn(*tensors)
-    return out[0].permute(1, 2, 0).numpy()
-
-
-def _to_bchw(a: np.ndarray, kind: str) -> torch.Tensor:
-    """``(H, W)`` map, ``(H, W, 3)`` image or ``(3,)`` per-channel constant -> ``(1, C, H|1, W|1)``."""
-    if kind == "map":
-        if a.ndim == 3 and a.shape[2] == 1:
-            a = a[..., 0]
-        if a.ndim != 2:
-            raise MarvoError(f"range map has shape {a.shape}; pass (H, W) metres")
-        return torch.from_numpy(a)[None, None]
-    if a.shape == (3,):
-        return torch.from_numpy(a).view(1, 3, 1, 1)
-    if a.ndim == 3 and a.shape[2] == 3:
-        return torch.from_numpy(a).permute(2, 0, 1)[None]
-    raise MarvoError(f"array has shape {a.shape}; pass (H, W, 3) images or (3,) per-channel coefficients")
+        return kernel(*tensors).numpy()

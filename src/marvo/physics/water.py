@@ -93,8 +93,9 @@ class WaterParams:
         """Direct-signal attenuation (1/m) at range ``rng`` (metres, any shape ``S``) -> ``S + (3,)``."""
         z = np.asarray(rng)
         z = (z if z.dtype == np.float32 else z.astype(np.float64))[..., None]  # float32 in, float32 out
-        a, b, c, d = (self.beta_D_coeffs[:, k] for k in range(4))
-        return a * np.exp(b * z) + c * np.exp(d * z)
+        a, b, c, d = self.beta_D_coeffs.astype(z.dtype).T
+        second = c if not d.any() else c * np.exp(d * z)  # d = 0 as drawn: skip a needless exp
+        return a * np.exp(b * z) + second
 
     def effective_beta(self, rng: np.ndarray | float) -> np.ndarray:
         """The per-pixel ``beta`` of the simplified model (Eq. 6), the L_phys target: ``S + (3,)``.
@@ -161,9 +162,11 @@ def render_underwater(
         raise MarvoError(f"render_underwater: rgb {rgb_air.shape} and range {rng_m.shape} must be (H, W, 3) and (H, W)")
     linear = srgb_to_linear(rgb_air) if srgb else np.clip(rgb_air, 0.0, 1.0)
     per_channel = [np.asarray(v, dtype=np.float32) for v in (water.beta_B, water.B_inf, water.W)]
-    underwater = np.clip(revised_formation(linear, rng_m, water.beta_D(rng_m), *per_channel), 0.0, 1.0)
+    # effective_beta(range) is beta_D(range) by definition: one evaluation serves the model and the target
+    beta = water.beta_D(rng_m)
+    underwater = np.clip(revised_formation(linear, rng_m, beta, *per_channel), 0.0, 1.0)
     if noise_rng is not None:
         underwater = add_sensor_noise(underwater, noise_rng)
     if srgb:
         underwater = linear_to_srgb(underwater)
-    return {"rgb": underwater, "beta": water.effective_beta(rng_m), "B_inf": water.B_inf.copy(), "range": rng_m}
+    return {"rgb": underwater, "beta": beta, "B_inf": water.B_inf.copy(), "range": rng_m}
