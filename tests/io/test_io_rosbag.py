@@ -215,3 +215,21 @@ def test_depth_image_topic_pairs_with_colour_frames(tmp_path, ros1, encoding):
             np.testing.assert_allclose(seq.depth(k), depths[k], rtol=1e-6)
     with pytest.raises(MarvoError, match="fix depth_image_topic"):
         Sequence.open(path, depth_image_topic="/imu")
+
+
+def test_calibration_files_given_for_a_bag(tmp_path):
+    from pathlib import Path
+
+    from marvo.io.calibration import write_camera_yaml
+
+    write_bag(tmp_path / "cal", with_info=False, pressure=None)
+    micro_imu = Path(__file__).resolve().parents[1] / "data" / "euroc_micro" / "mav0" / "imu0" / "sensor.yaml"
+    T = np.eye(4)
+    T[:3, 3] = [0.1, 0.0, -0.05]
+    write_camera_yaml(tmp_path / "cam.yaml", np.array([[30.0, 0, 12], [0, 30, 8], [0, 0, 1]]), None, (W, H), 20, T)
+    with Sequence.open(tmp_path / "cal", camera_yaml=tmp_path / "cam.yaml", imu_yaml=micro_imu) as seq:
+        np.testing.assert_allclose(seq.cam0.T_BS, T)
+        assert seq.imu_params["gyroscope_noise_density"] == pytest.approx(1.6968e-04)
+    write_camera_yaml(tmp_path / "big.yaml", np.eye(3), None, (W * 2, H), 20, T)
+    with pytest.raises(MarvoError, match="resolution 48x16, but the images .* are 24x16"):
+        Sequence.open(tmp_path / "cal", camera_yaml=tmp_path / "big.yaml")

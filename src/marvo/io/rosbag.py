@@ -72,6 +72,12 @@ def _read_stream(reader, topic: str) -> Iterator[tuple[int, int, object]]:
         yield stamp_ns(msg, bag_ns), bag_ns, msg
 
 
+def _stamps(reader, topic: str) -> tuple[np.ndarray, np.ndarray]:
+    """``(stamp_ns (N,), bag_ns (N,))`` int64 of every message on ``topic``."""
+    pairs = np.asarray([(t, b) for t, b, _ in _read_stream(reader, topic)], dtype=np.int64).reshape(-1, 2)
+    return pairs[:, 0].copy(), pairs[:, 1].copy()
+
+
 def _sorted_stream(t_ns: list[int], values: list, source: str) -> tuple[np.ndarray, np.ndarray]:
     t = np.asarray(t_ns, dtype=np.int64)
     order = np.argsort(t, kind="stable")
@@ -147,7 +153,11 @@ def _camera(path: Path, reader, frames: BagFrameSource, intrinsics, camera_yaml,
     resolution = (first.shape[1], first.shape[0])
     rate = 1e9 / float(np.median(np.diff(frames.timestamps_ns))) if len(frames) > 1 else 0.0
     if camera_yaml is not None:
-        return read_camera_yaml(camera_yaml)
+        cam = read_camera_yaml(camera_yaml)
+        if cam.resolution != resolution:
+            raise MarvoError(f"{camera_yaml}: resolution {cam.width}x{cam.height}, but the images of {path} are "
+                             f"{resolution[0]}x{resolution[1]}; pass the camera's own sensor.yaml")
+        return cam
     if intrinsics is not None:
         values = np.asarray(intrinsics, dtype=np.float64).ravel()
         if values.size != 4:
@@ -188,6 +198,19 @@ def _pressure(path: Path, reader, pressure_topic, depth_topic, water_density, at
     return None, None
 
 
+def _imu(path: Path, reader, imu_topic, imu_yaml):
+    """``((t_ns, values (M, 6)), params)`` of the IMU topic (gyro then accel), or ``(None, None)``."""
+    topic = _pick_topic(reader, path, imu_topic, IMU_TYPES, "imu_topic")
+    if topic is None:
+        return None, None
+    rows = [(t, (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
+                 m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z))
+            for t, _, m in _read_stream(reader, topic)]
+    imu = _sorted_stream([r[0] for r in rows], [r[1] for r in rows], f"{path}:{topic}")
+    check_accel_units(imu[1][:, 3:], f"{path}:{topic}")
+    return imu, (read_imu_yaml(imu_yaml) if imu_yaml is not None else None)
+
+
 def _depth_image_topic(reader, path: Path, image_topic: str, given: str | None) -> str | None:
     """The depth image topic: ``given`` (checked), else the one other Image topic named like "depth"."""
     if given is None:
@@ -214,25 +237,13 @@ def open_rosbag(path: Path, kind: str, image_topic=None, imu_topic=None, pressur
         if topic is None:
             raise MarvoError(f"{path}: no sensor_msgs/Image or CompressedImage topic; topics are "
                              f"{sorted(reader.topics)}")
-        index = [(t, b) for t, b, _ in _read_stream(reader, topic)]
-        frames = BagFrameSource(path, reader, topic, np.asarray([t for t, _ in index], dtype=np.int64),
-                                np.asarray([b for _, b in index], dtype=np.int64))
+        frames = BagFrameSource(path, reader, topic, *_stamps(reader, topic))
         cam0 = _camera(path, reader, frames, intrinsics, camera_yaml, camera_info_topic)
         frames.expected_hw = (cam0.height, cam0.width)
         d_image_topic = _depth_image_topic(reader, path, topic, depth_image_topic)
         if d_image_topic is not None:
-            d_index = [(t, b) for t, b, _ in _read_stream(reader, d_image_topic)]
-            frames.attach_depth(d_image_topic, np.asarray([t for t, _ in d_index], dtype=np.int64),
-                                np.asarray([b for _, b in d_index], dtype=np.int64))
-        imu = imu_params = None
-        i_topic = _pick_topic(reader, path, imu_topic, IMU_TYPES, "imu_topic")
-        if i_topic is not None:
-            rows = [(t, (m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z,
-                         m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z))
-                    for t, _, m in _read_stream(reader, i_topic)]
-            imu = _sorted_stream([r[0] for r in rows], [r[1] for r in rows], f"{path}:{i_topic}")
-            check_accel_units(imu[1][:, 3:], f"{path}:{i_topic}")
-            imu_params = read_imu_yaml(imu_yaml) if imu_yaml is not None else None
+            frames.attach_depth(d_image_topic, *_stamps(reader, d_image_topic))
+        imu, imu_params = _imu(path, reader, imu_topic, imu_yaml)
         pressure, pressure_params = _pressure(path, reader, pressure_topic, depth_topic, water_density,
                                               atmospheric_pressure)
     except BaseException:
