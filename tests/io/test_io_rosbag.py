@@ -2,12 +2,14 @@
 import cv2
 import numpy as np
 import pytest
-from rosbags.rosbag1 import Writer as Writer1
-from rosbags.rosbag2 import Writer as Writer2
-from rosbags.typesys import Stores, get_typestore
 
-from marvo.errors import MarvoError
-from marvo.io.sequence import Sequence
+pytest.importorskip("rosbags", reason="the rosbag extra is not installed")
+from rosbags.rosbag1 import Writer as Writer1  # noqa: E402
+from rosbags.rosbag2 import Writer as Writer2  # noqa: E402
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+from marvo.errors import MarvoError  # noqa: E402
+from marvo.io.sequence import Sequence  # noqa: E402
 
 W, H = 24, 16
 T0_NS = 1_700_000_000_000_000_000

@@ -50,3 +50,14 @@ def test_check_tool_decodes_every_frame_and_reports(tmp_path, capsys):
     (root / "mav0" / "cam0" / "data" / "1100000000.png").write_bytes(b"broken")
     assert main([str(root)]) == 2
     assert "unreadable image" in capsys.readouterr().err
+
+
+def test_bench_writes_a_complete_sequence(tmp_path):
+    from marvo.io.bench import write_synthetic
+
+    fps, cpu_ms = write_synthetic(tmp_path / "b", frames=3, w=32, h=24)
+    assert fps > 0 and cpu_ms > 0
+    seq = Sequence.open(tmp_path / "b")
+    assert len(seq) == 3 and seq.water(2)["range"].shape == (24, 32)
+    assert seq.imu.shape == (60, 7) and seq.pressure.shape == (6, 2)
+    assert np.all(seq.depth_from_pressure()[:, 1] > 1.5)  # 2e4 Pa over the atmosphere is about 2 m of water

@@ -34,39 +34,42 @@ def _frame(k: int, w: int, h: int, rng: np.random.Generator) -> tuple[np.ndarray
     return rgb, depth, water
 
 
-def write_synthetic(out: Path, frames: int, w: int, h: int, rate_hz: float = 10.0) -> float:
-    """Write the synthetic sequence; returns frames per second of ``SequenceWriter.add_frame``."""
+def write_synthetic(out: Path, frames: int, w: int, h: int, rate_hz: float = 10.0) -> tuple[float, float]:
+    """Write the synthetic sequence; returns ``add_frame``'s frames per second and CPU ms per frame."""
     rng = np.random.default_rng(0)
     step_ns = int(round(1e9 / rate_hz))
     with SequenceWriter(out) as writer:
         writer.write_camera_yaml(np.array([[0.8 * w, 0, w / 2], [0, 0.8 * w, h / 2], [0, 0, 1]]), None, (w, h),
                                  rate_hz, np.eye(4))
-        start = time.perf_counter()
+        write_s = write_cpu_s = 0.0
         for k in tqdm(range(frames), desc="writing frames", unit="frame"):
             rgb, depth, water = _frame(k, w, h, rng)
+            start, cpu_start = time.perf_counter(), time.process_time()
             writer.add_frame(k * step_ns + step_ns, rgb, depth_m=depth, water=water)
-        write_s = time.perf_counter() - start
+            write_s += time.perf_counter() - start
+            write_cpu_s += time.process_time() - cpu_start
         n_imu = int(frames * step_ns / 5_000_000)
         t_imu = 5_000_000 * np.arange(1, n_imu + 1)
         writer.write_imu(t_imu, rng.normal(0, 0.01, (n_imu, 3)), rng.normal(0, 0.05, (n_imu, 3)) + [0, 0, 9.81],
                          IMU_PARAMS)
         writer.write_pressure(t_imu[::10], 101325.0 + 2e4 + rng.normal(0, 10, len(t_imu[::10])), PRESSURE_PARAMS)
-    return frames / write_s
+    return frames / write_s, 1e3 * write_cpu_s / frames
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m marvo.io.bench", description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=1000)
     parser.add_argument("--resolution", default="640x480", help="WxH")
-    parser.add_argument("--out", required=True, help="folder for the synthetic sequence (overwritten)")
+    parser.add_argument("--out", required=True, help="folder for the synthetic sequence (its frames are replaced)")
     args = parser.parse_args(argv)
     w, h = (int(v) for v in args.resolution.lower().split("x"))
-    write_fps = write_synthetic(Path(args.out), args.frames, w, h)
+    write_fps, write_cpu_ms = write_synthetic(Path(args.out), args.frames, w, h)
     checked = subprocess.run([sys.executable, "-c", "import json, sys; from marvo.io.check import check_sequence; "
                               "print(json.dumps(check_sequence(sys.argv[1], progress=False)))", args.out],
                              check=True, capture_output=True, text=True)
     summary = json.loads(checked.stdout.strip().splitlines()[-1])
     summary["write_frames_per_s"] = write_fps
+    summary["write_cpu_ms_per_frame"] = write_cpu_ms
     print(json.dumps(summary, indent=1))
     return 0
 

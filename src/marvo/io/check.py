@@ -34,13 +34,15 @@ def check_sequence(path: str, progress: bool = True, **options: Any) -> dict[str
     with Sequence.open(path, **options) as seq:
         opened_s = time.perf_counter() - start
         depth_frames = water_frames = 0
-        decode_start = time.perf_counter()
+        decode_start, decode_cpu_start = time.perf_counter(), time.process_time()
         for frame in tqdm(seq, total=len(seq), desc="checking frames", unit="frame", disable=not progress):
             if seq.depth(frame.index) is not None:
                 depth_frames += 1
             if seq.water(frame.index) is not None:
                 water_frames += 1
         decode_s = time.perf_counter() - decode_start
+        # CPU time per frame is what a shared machine cannot inflate; wall-clock rate is what a user waits.
+        decode_cpu_ms = 1e3 * (time.process_time() - decode_cpu_start) / max(len(seq), 1)
         return {
             "sequence": str(seq.root), "kind": seq.kind, "frames": len(seq),
             "resolution": f"{seq.cam0.width}x{seq.cam0.height}", "camera_span_s": _span_s(seq.timestamps_ns),
@@ -49,6 +51,7 @@ def check_sequence(path: str, progress: bool = True, **options: Any) -> dict[str
             "pressure_samples": 0 if seq.pressure is None else len(seq.pressure),
             "groundtruth_poses": 0 if seq.groundtruth is None else len(seq.groundtruth),
             "open_s": opened_s, "frames_per_s": len(seq) / decode_s if decode_s > 0 else float("inf"),
+            "cpu_ms_per_frame": decode_cpu_ms,
             "peak_rss_mb": peak_rss_mb(),
         }
 

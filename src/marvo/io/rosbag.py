@@ -33,8 +33,11 @@ MAX_DEPTH_ASSOCIATION_NS = 20_000_000
 
 
 def _open_reader(path: Path):
-    from rosbags.highlevel import AnyReader, AnyReaderError
-    from rosbags.typesys import Stores, get_typestore
+    try:
+        from rosbags.highlevel import AnyReader, AnyReaderError
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError:
+        raise MarvoError(f"{path}: reading bags needs the rosbags package; pip install 'marvo[rosbag]'")
 
     reader = AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
     try:
