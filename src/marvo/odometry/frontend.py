@@ -118,19 +118,25 @@ def translation_given_rotation(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, K:
     x1 = np.c_[k1, np.ones(len(k1))] @ Kinv.T
     n = np.cross(x0 @ R.T, x1)
     rng = np.random.default_rng(seed)
-    best_t, best_inl, best_count = None, None, -1
-    for _ in range(iterations):
-        a, b = rng.choice(len(n), 2, replace=False)
-        t = np.cross(n[a], n[b])
-        if np.linalg.norm(t) < 1e-12:
-            continue
-        t /= np.linalg.norm(t)
-        inl = sampson_px(k0, k1, R, t, K) < thresh_px
-        if inl.sum() > best_count:
-            best_t, best_inl, best_count = t, inl, int(inl.sum())
-    if best_t is None or best_count < 8:
+    pairs = np.stack([rng.choice(len(n), 2, replace=False) for _ in range(iterations)])
+    hyp = np.cross(n[pairs[:, 0]], n[pairs[:, 1]])
+    norms = np.linalg.norm(hyp, axis=1)
+    hyp = hyp[norms > 1e-12] / norms[norms > 1e-12, None]
+    if len(hyp) == 0:
         return None, None
-    _, _, Vt = np.linalg.svd(n[best_inl])
+    # Sampson error of every match under every hypothesis at once: (hypotheses, matches)
+    Rx0 = x0 @ R.T
+    tx_Rx0 = np.cross(hyp[:, None, :], Rx0[None])  # E x0 = t x (R x0)
+    num = np.einsum("nj,hnj->hn", x1, tx_Rx0) ** 2
+    Etx1 = np.cross(x1[None], hyp[:, None, :]) @ R  # E^T x1 = R^T (x1 x t)... as rows
+    den = tx_Rx0[..., 0] ** 2 + tx_Rx0[..., 1] ** 2 + Etx1[..., 0] ** 2 + Etx1[..., 1] ** 2
+    err = np.sqrt(num / np.maximum(den, 1e-18)) * float(K[0, 0])
+    counts = (err < thresh_px).sum(axis=1)
+    best = int(np.argmax(counts))
+    best_inl, best_count = err[best] < thresh_px, int(counts[best])
+    if best_count < 8:
+        return None, None
+    _, _, Vt = np.linalg.svd(n[best_inl], full_matrices=False)
     t = Vt[-1]
     _, d1, ok = unit_baseline_depths(k0[best_inl], k1[best_inl], R, t, K)
     if ok.mean() < 0.5:
@@ -182,11 +188,14 @@ class KeyframeTracker:
         self.cfg = config or FrontendConfig()
         self.kf_image: np.ndarray | None = None
         self.kf_time: float | None = None
+        self.kf_id: int | None = None
         self.best_inliers = 0
 
-    def set_keyframe(self, image: np.ndarray, t: float) -> None:
+    def set_keyframe(self, image: np.ndarray, t: float, kf_id: int) -> None:
+        """Track against ``image`` from now on; it is keyframe ``kf_id`` taken at time ``t``."""
         self.kf_image = image
         self.kf_time = t
+        self.kf_id = kf_id
         self.best_inliers = 0
 
     def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:

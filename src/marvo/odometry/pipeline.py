@@ -119,7 +119,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             if image is not None:
                 k = 0
                 _initialise(smoother, seq, noise, depth, T_bs, t, faults)
-                tracker.set_keyframe(image, t)
+                tracker.set_keyframe(image, t, k)
                 if gyro is not None:
                     gyro.reset(t, smoother.estimates[0].bias.gyroscope())
                 kf.add(k, i, t, FrameTrack(state="ok"), None, smoother)
@@ -146,8 +146,10 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             if noise is not None:
                 pim = smoother.new_preintegration()
                 preintegrate(pim, seq.imu, kf.times[-1], t)
-            u_pred = _predicted_camera_motion(smoother, pim, T_bs) if pim is not None else None
-            cons = make_constraint(track, k - 1, k, kf, K, tracker.cfg, u_predicted=u_pred)
+            # the track is against the tracker's keyframe, which is older than k - 1 after an unreadable frame
+            ref = tracker.kf_id
+            u_pred = _predicted_camera_motion(smoother, pim, T_bs) if pim is not None and ref == k - 1 else None
+            cons = make_constraint(track, ref, k, kf, K, tracker.cfg, u_predicted=u_pred)
             z = depth.z_at(t) if depth is not None else None
             t0 = time.perf_counter()
             smoother.add_keyframe(k, t, pim, [cons] if cons is not None else [], z_meas=z,
@@ -155,9 +157,9 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             backend_ms = (time.perf_counter() - t0) * 1e3
             kf.add(k, i, t, track, cons, smoother, backend_ms=backend_ms)
             if image is not None:
-                tracker.set_keyframe(image, t)
-            if gyro is not None:
-                gyro.reset(t, smoother.estimates[k].bias.gyroscope())
+                tracker.set_keyframe(image, t, k)
+                if gyro is not None:
+                    gyro.reset(t, smoother.estimates[k].bias.gyroscope())
             thumbs.append(_thumbnail(image) if image is not None else None)
         elapsed = time.perf_counter() - t_wall
         bar.set_postfix(rtf=f"{(t - times[0]) / max(elapsed, 1e-9):.2f}", kf=k + 1, state=track.state)

@@ -191,7 +191,7 @@ class KeyframeSmoother:
 
     def _add_visual(self, c: VisualConstraint, k: int, t: float, guess: gtsam.Pose3,
                     graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> None:
-        if c.kf_i not in self.estimates or c.kf_j != k:
+        if c.kf_i not in self.estimates or c.kf_j != k or not self._key_alive(X(c.kf_i)):
             return
         if not c.use_direction:
             noise = huber(gtsam.noiseModel.Isotropic.Sigma(3, c.sigma_rot), self.cfg.huber_k)

@@ -1,0 +1,82 @@
+"""Front-end geometry on exact synthetic correspondences: known-rotation translation, pure rotation,
+scale ratio between consecutive pairs, coverage, adaptive covariance."""
+import numpy as np
+import pytest
+
+from marvo.odometry.frontend import (
+    coverage,
+    rotation_compensated_parallax,
+    rotation_from_matches,
+    sampson_px,
+    scale_log_ratio,
+    translation_given_rotation,
+    unit_baseline_depths,
+)
+from marvo.odometry.keyframes import adaptive_variance_scale
+from marvo.odometry.lie import so3_exp
+
+K = np.array([[120.0, 0, 80], [0, 120.0, 60], [0, 0, 1.0]])
+
+
+def _project(X):
+    x = X / X[:, 2:]
+    return (x @ K.T)[:, :2]
+
+
+@pytest.fixture
+def scene():
+    rng = np.random.default_rng(1)
+    X = np.c_[rng.uniform(-2, 2, (150, 2)), rng.uniform(3, 5, 150)]
+    R = so3_exp(np.array([0.02, -0.01, 0.05]))
+    t = np.array([0.3, -0.1, 0.05])
+    return X, R, t
+
+
+def test_translation_given_rotation_recovers_direction_and_sign(scene):
+    X, R, t = scene
+    k0, k1 = _project(X), _project(X @ R.T + t)
+    k1[:20] += 15.0  # outliers
+    t_est, inl = translation_given_rotation(k0, k1, R, K, 1.0)
+    np.testing.assert_allclose(t_est, t / np.linalg.norm(t), atol=1e-6)
+    assert inl[20:].all() and not inl[:20].any()
+    assert sampson_px(k0[20:], k1[20:], R, t_est, K).max() < 1e-6
+
+
+def test_rotation_from_matches_and_parallax(scene):
+    X, R, _ = scene
+    k0, k1 = _project(X), _project(X @ R.T)  # no translation: all parallax is rotation
+    R_est, inl = rotation_from_matches(k0, k1, K, 1.0)
+    np.testing.assert_allclose(R_est, R, atol=1e-6)
+    assert inl.all()
+    assert rotation_compensated_parallax(k0, k1, R_est, K) < 1e-6
+    assert rotation_compensated_parallax(k0, k1, np.eye(3), K) > 1.0
+
+
+def test_scale_ratio_from_two_pairs(scene):
+    """Pair (i, j) then pair (j, k) with a 2.5x longer baseline: the log-ratio is log 2.5."""
+    X_i, R, t = scene
+    X_j = X_i @ R.T + t
+    R2, t2 = so3_exp(np.array([0.0, 0.01, -0.02])), 2.5 * np.array([0.25, 0.1, 0.0])
+    X_k = X_j @ R2.T + t2
+    ki, kj, kk = _project(X_i), _project(X_j), _project(X_k)
+    u1 = t / np.linalg.norm(t)
+    _, d_j_first, ok1 = unit_baseline_depths(ki, kj, R, u1, K)
+    u2 = t2 / np.linalg.norm(t2)
+    d_j_second, _, ok2 = unit_baseline_depths(kj, kk, R2, u2, K)
+    got = scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8)
+    assert got is not None
+    ratio, sigma = got
+    expected = np.log(np.linalg.norm(t2) / np.linalg.norm(t))
+    assert ratio == pytest.approx(expected, abs=1e-6)
+    assert 0 < sigma <= 0.011
+
+
+def test_coverage_and_adaptive_covariance():
+    pts = np.array([[1.0, 1.0], [159.0, 119.0]])
+    assert coverage(pts, 160, 120, (8, 6)) == pytest.approx(2 / 48)
+    assert coverage(np.zeros((0, 2)), 160, 120, (8, 6)) == 0.0
+    # inversely proportional to the inlier count and the coverage, within bounds
+    assert adaptive_variance_scale(150.0, 0.5) == pytest.approx(1.0)
+    assert adaptive_variance_scale(75.0, 0.5) == pytest.approx(2.0)
+    assert adaptive_variance_scale(150.0, 0.25) == pytest.approx(2.0)
+    assert adaptive_variance_scale(1.0, 0.0) == 400.0

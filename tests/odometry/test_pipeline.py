@@ -1,0 +1,97 @@
+"""``marvo run`` end to end on small exact dives (flat textured floor, 160x120), with faults injected."""
+import json
+import logging
+
+import numpy as np
+import pytest
+import torch
+
+from marvo.cli import main
+from marvo.io.trajectory import read_tum
+from marvo.odometry.pipeline import run_sequence
+
+from odometry.planar_dive import write_dive
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def clean_run(tmp_path_factory):
+    root = tmp_path_factory.mktemp("dive")
+    seq = write_dive(root / "seq", seconds=8.0)
+    out = root / "out"
+    rc = main(["run", str(seq), "--out", str(out), "--matcher", "orb"])
+    return seq, out, rc
+
+
+def test_run_writes_a_pose_per_frame_and_beats_error_bound(clean_run):
+    seq, out, rc = clean_run
+    assert rc == 0
+    t, xyz, q = read_tum(out / "trajectory.tum")
+    frames = len(list((seq / "mav0" / "cam0" / "data").glob("*.png")))
+    assert len(t) == frames == 80
+    assert np.all(np.isfinite(xyz)) and np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
+    m = json.loads((out / "metrics.json").read_text())
+    # a 3.1 m path: the SE(3) ATE must stay under 5 % of it, the depth within 3x the 5 mm pressure noise
+    assert m["ate_se3_m"] < 0.05 * m["path_length_m"], m
+    assert m["vertical_rmse_m"] < 0.015, m
+    for name in ("keyframes.tum", "pose_graph.g2o", "pose_graph_se2.g2o", "log.jsonl", "top_view.png", "depth.png"):
+        assert (out / name).stat().st_size > 0
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    assert {"matches", "inliers", "covariance_scale", "backend_ms", "state"} <= set(rows[1])
+    kt, _, _ = read_tum(out / "keyframes.tum")
+    assert len(kt) == len(rows)
+
+
+def test_pose_graph_file_has_a_vertex_per_keyframe(clean_run):
+    from marvo.io.posegraph import read_pose_graph
+
+    _, out, _ = clean_run
+    g = read_pose_graph(out / "pose_graph.g2o")
+    kt, kxyz, _ = read_tum(out / "keyframes.tum")
+    assert g.num_poses == len(kt)
+    np.testing.assert_allclose(g.poses[:, :3], kxyz, atol=1e-6)
+    g2 = read_pose_graph(out / "pose_graph_se2.g2o")
+    np.testing.assert_allclose(g2.poses[:, :2], kxyz[:, :2], atol=1e-6)
+
+
+def test_faults_keep_the_run_going_with_one_warning_each(tmp_path, caplog):
+    seq = write_dive(tmp_path / "seq", seconds=8.0, blackout=(5.0, 5.6), truncate_frame=30,
+                     imu_gap=(6.5, 6.9), pressure_spikes=3)
+    with caplog.at_level(logging.WARNING, logger="marvo"):
+        summary = run_sequence(seq, tmp_path / "out", matcher="orb", progress=False)
+    t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
+    assert len(t) == 80 and np.all(np.isfinite(xyz))
+    faults = summary["faults"]
+    assert faults["unreadable_image"] == 1
+    assert faults["imu_gap"] == 1
+    assert faults["pressure_spike"] == 3
+    assert faults["tracking_lost"] >= 1
+    assert summary["tracking"]["lost"] >= 6  # the blacked-out frames are reported, not hidden
+    text = caplog.text
+    assert "frame 30 unreadable" in text and "IMU gap" in text and "pressure spike" in text
+    # IMU and pressure carried the state: still a bounded error
+    assert summary["metrics"]["ate_se3_m"] < 0.15 * summary["metrics"]["path_length_m"]
+    assert summary["metrics"]["vertical_rmse_m"] < 0.03
+
+
+@pytest.mark.parametrize("missing", ["imu", "pressure"])
+def test_missing_sensor_runs_with_a_warning(tmp_path, caplog, missing):
+    seq = write_dive(tmp_path / "seq", seconds=6.0, with_imu=missing != "imu", with_pressure=missing != "pressure")
+    with caplog.at_level(logging.WARNING, logger="marvo"):
+        summary = run_sequence(seq, tmp_path / "out", matcher="orb", use_pgo=False, progress=False)
+    assert summary["faults"][f"missing_{missing}"] == 1
+    t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
+    assert len(t) == 60 and np.all(np.isfinite(xyz))
+    # up to scale without IMU, metric with it
+    key = "ate_sim3_m" if missing == "imu" else "ate_se3_m"
+    assert summary["metrics"][key] < 0.15 * summary["metrics"]["path_length_m"]
+
+
+def test_missing_calibration_is_a_one_line_error(tmp_path, capsys):
+    seq = write_dive(tmp_path / "seq", seconds=1.0)
+    (seq / "mav0" / "cam0" / "sensor.yaml").unlink()
+    rc = main(["run", str(seq), "--out", str(tmp_path / "out"), "--matcher", "orb"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and "sensor.yaml" in err
