@@ -9,6 +9,11 @@ from marvo.physics.formation import (
 )
 
 
+def _close(a, b, atol=1e-12):
+    # numpy's check: torch.testing.assert_close spends seconds importing on its first call
+    np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), rtol=0, atol=atol)
+
+
 def _scene(b=2, h=5, w=7, seed=0, dtype=torch.float64):
     g = torch.Generator().manual_seed(seed)
     J = torch.rand(b, 3, h, w, generator=g, dtype=dtype)
@@ -24,7 +29,7 @@ def test_inversion_recovers_J_where_transmission_is_not_negligible():
     J_hat = invert_formation(I, z, beta, B_inf)
     recoverable = (beta * z < MAX_OPTICAL_DEPTH).expand_as(J)
     assert recoverable.float().mean() > 0.5
-    torch.testing.assert_close(J_hat[recoverable], J[recoverable], rtol=0, atol=1e-10)
+    _close(J_hat[recoverable], J[recoverable], atol=1e-10)
 
 
 def test_inversion_stays_finite_at_long_range():
@@ -41,10 +46,10 @@ def test_revised_model_limits_and_reduction_to_the_simplified_model():
     J, z, beta, B_inf = _scene()
     W = torch.tensor([0.9, 1.0, 1.1], dtype=torch.float64).view(1, 3, 1, 1)
     zero = torch.zeros_like(z)
-    torch.testing.assert_close(revised_formation(J, zero, beta, beta, B_inf, W), J * W)
+    _close(revised_formation(J, zero, beta, beta, B_inf, W), J * W)
     far = torch.full_like(z, 1e4)
-    torch.testing.assert_close(revised_formation(J, far, beta, beta, B_inf, W), B_inf.expand_as(J))
-    torch.testing.assert_close(revised_formation(J, z, beta, beta, B_inf), simplified_formation(J, z, beta, B_inf))
+    _close(revised_formation(J, far, beta, beta, B_inf, W), B_inf.expand_as(J))
+    _close(revised_formation(J, z, beta, beta, B_inf), simplified_formation(J, z, beta, B_inf))
 
 
 def test_gradients_reach_beta_B_inf_and_z_through_gamma():

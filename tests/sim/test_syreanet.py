@@ -17,28 +17,15 @@ KINECT = (518.0, 519.0, 325.5, 253.5, 1000.0)
 ICL = (481.2, -480.0, 319.5, 239.5, 5000.0)
 
 
-def _converted(tmp_path_factory, name, *flags):
-    out = tmp_path_factory.mktemp(name) / "uw"
-    assert main(["synth", "underwater", str(RGBD / name), str(out), *flags]) == 0
-    return out
-
-
-@pytest.fixture(scope="module")
-def kinect_out(tmp_path_factory):
-    return _converted(tmp_path_factory, "kinect", "--water", "3C", "--seed", "4")
-
-
-@pytest.fixture(scope="module")
-def icl_out(tmp_path_factory):
-    return _converted(tmp_path_factory, "icl")
-
-
 @pytest.mark.parametrize("name", ["kinect", "icl"])
-def test_real_frames_convert_with_the_right_shapes_sizes_and_ranges(name, kinect_out, icl_out):
-    out, (fx, fy, cx, cy, scale) = (kinect_out, KINECT) if name == "kinect" else (icl_out, ICL)
+def test_real_frames_convert_with_the_right_shapes_sizes_and_ranges(name, tmp_path):
+    fx, fy, cx, cy, scale = KINECT if name == "kinect" else ICL
+    out = tmp_path / "uw"
+    flags = ["--water", "3C", "--seed", "4"] if name == "kinect" else []
+    assert main(["synth", "underwater", str(RGBD / name), str(out), *flags]) == 0
     depth_files = sorted((RGBD / name / "depth").iterdir())
     assert sorted(p.stem for p in (out / "rgb").iterdir()) == [p.stem for p in depth_files] == ["1", "2"]
-    types = set()
+    types, veils = set(), []
     for depth_file in depth_files:
         rgb_in = cv2.imread(str(RGBD / name / "color" / f"{depth_file.stem}.png"))
         rgb_out = cv2.imread(str(out / "rgb" / f"{depth_file.stem}.png"), cv2.IMREAD_UNCHANGED)
@@ -59,18 +46,14 @@ def test_real_frames_convert_with_the_right_shapes_sizes_and_ranges(name, kinect
         np.testing.assert_allclose(rng[valid], by_hand[valid], rtol=1e-6)
         assert np.all(rng > 0) and rng.max() < 15
         types.add(str(fields["type"]))
+        veils.append(fields["B_inf"])
+    # one water draw for the whole input: both frames see the same water
     assert len(types) == 1 and types <= set(JERLOV_TYPES)
+    np.testing.assert_array_equal(veils[0], veils[1])
+    if name == "kinect":
+        assert types == {"3C"}
     assert (out / "water.yaml").is_file() and (out / "pose.txt").read_text() == (RGBD / name / "pose.txt").read_text()
     assert [float(x) for x in (out / "intrinsics.txt").read_text().split()] == [fx, fy, cx, cy]
-
-
-def test_one_water_draw_for_all_frames_and_deterministic(kinect_out, tmp_path):
-    a, b = np.load(kinect_out / "water" / "1.npz"), np.load(kinect_out / "water" / "2.npz")
-    np.testing.assert_array_equal(a["B_inf"], b["B_inf"])
-    assert str(a["type"]) == str(b["type"]) == "3C"
-    again = tmp_path / "again"
-    assert main(["synth", "underwater", str(RGBD / "kinect"), str(again), "--water", "3C", "--seed", "4"]) == 0
-    assert (again / "rgb" / "1.png").read_bytes() == (kinect_out / "rgb" / "1.png").read_bytes()
 
 
 def _tiny_tum(root: Path, depth_shift_s=0.01):
@@ -123,10 +106,14 @@ def _fails(args, capsys, *fragments):
     return err
 
 
-def test_small_folder_converts(tmp_path):
-    out = tmp_path / "out"
-    assert main(["synth", "underwater", str(_small_folder(tmp_path / "in")), str(out), "--water", "9C"]) == 0
-    assert cv2.imread(str(out / "rgb" / "a.png")).shape == (6, 8, 3)
+def test_small_folder_converts_deterministically(tmp_path):
+    source = _small_folder(tmp_path / "in")
+    for out in (tmp_path / "a", tmp_path / "b"):
+        assert main(["synth", "underwater", str(source), str(out), "--water", "9C", "--seed", "2"]) == 0
+    assert cv2.imread(str(tmp_path / "a" / "rgb" / "a.png")).shape == (6, 8, 3)
+    assert (tmp_path / "a" / "rgb" / "a.png").read_bytes() == (tmp_path / "b" / "rgb" / "a.png").read_bytes()
+    assert main(["synth", "underwater", str(source), str(tmp_path / "c"), "--water", "9C", "--seed", "3"]) == 0
+    assert (tmp_path / "c" / "rgb" / "a.png").read_bytes() != (tmp_path / "a" / "rgb" / "a.png").read_bytes()
 
 
 def test_bad_inputs_get_one_line_errors_naming_the_file(tmp_path, capsys):

@@ -2,7 +2,7 @@
 
 ``python -m marvo.physics.calibration [N] [SEED]`` draws N water bodies (types drawn uniformly) and prints
 a markdown table of the draws' 10th/50th/90th percentiles beside the Sea-thru figures, plus the median
-beta_D per Jerlov type at 2, 5 and 12 m. docs/physics.md quotes its output.
+beta_D per Jerlov type at 2, 5 and 12 m (N/8 draws per type). docs/physics.md quotes its output.
 """
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| type | Jerlov beta (R G B) | median beta_D at 2 m | at 5 m | at 12 m |")
     print("|---|---|---|---|---|")
-    for name, m in type_medians().items():
+    for name, m in type_medians(max(n // 8, 1), seed).items():
         cells = [" ".join(f"{v:.3f}" for v in row) for row in (JERLOV_TYPES[name], *m)]
         print(f"| {name} | " + " | ".join(cells) + " |")
     return 0

@@ -54,7 +54,7 @@ _LEVEL_CHANNEL_SIGMA = np.array([0.55, 0.12, 0.12])
 # orange, which no water does.
 _BETA_B_GREEN = {"I": 0.015, "IA": 0.018, "IB": 0.022, "II": 0.03, "III": 0.045,
                  "1C": 0.05, "3C": 0.09, "5C": 0.17, "7C": 0.3, "9C": 0.5}
-RED_BACKSCATTER_CAP = 2.5
+RED_BACKSCATTER_CAP = 3.5
 
 # Veiling-light hue per type (linear RGB, brightest channel 1): blue-green open ocean, green coastal,
 # green-brown turbid; scaled by a drawn brightness.
@@ -119,11 +119,11 @@ def sample_water(rng: np.random.Generator, water_type: str | None = None) -> Wat
     shape_at_ref = a * np.exp(decay * REFERENCE_RANGE_M) + c
     coeffs = np.stack([a * level / shape_at_ref, decay, c * level / shape_at_ref, np.zeros(3)], axis=1)
 
-    scattering = _BETA_B_GREEN[water_type] * np.exp(rng.normal(0.0, 1.2))
-    red_ratio = min(RED_BACKSCATTER_CAP, float(np.exp(rng.normal(0.0, 3.3))))
+    scattering = _BETA_B_GREEN[water_type] * np.exp(rng.normal(0.0, 0.9))
+    red_ratio = min(RED_BACKSCATTER_CAP, float(np.exp(rng.normal(0.0, 3.5))))
     beta_B = scattering * np.array([red_ratio, 1.0, 1.1 * np.exp(rng.normal(0.0, 0.15))])
     hue = np.asarray(_B_INF_HUE[water_type]) * np.exp(rng.normal(0.0, 0.08, 3))
-    B_inf = np.clip(rng.uniform(0.2, 1.3) * hue, 0.0, 1.0)
+    B_inf = np.clip(rng.uniform(0.2, 1.2) * hue, 0.0, 1.0)
     W = rng.uniform(0.75, 1.1) * np.exp(rng.normal(0.0, 0.05, 3))
     return WaterParams(water_type, coeffs, np.clip(beta_B, 1e-5, 5.0), B_inf, W)  # Sea-thru's bound 5
 
