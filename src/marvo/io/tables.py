@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import io
 import os
+import warnings
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import IO
@@ -113,8 +114,27 @@ def read_timestamped_csv(path: str | os.PathLike, n_values: int, columns: str) -
     """Read ``t_ns,v1..vn`` rows: ``(t_ns (N,) int64, values (N, n_values) float64)``.
 
     ``columns`` names the expected columns for the error message, e.g. ``"timestamp,w_x,w_y,w_z,a_x,a_y,a_z"``.
+    A well-formed file takes numpy's C parser; any problem re-reads it row by row to name the line at fault.
     """
     path = Path(path)
+    if not path.is_file():
+        raise MarvoError(f"{path}: file not found; check the sequence folder (see docs/formats.md)")
+    row = np.dtype([("t", np.int64), ("v", np.float64, (n_values,))])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy warns on a header-only file, which is a valid empty stream
+            table = np.loadtxt(path, delimiter=",", comments="#", dtype=row, ndmin=1, encoding="utf-8")
+        t_ns, values = table["t"].copy(), table["v"].reshape(-1, n_values).copy()
+        if np.all(np.isfinite(values)):
+            check_timestamps_ns(t_ns, path)
+            return t_ns, values
+    except (ValueError, MarvoError):
+        pass
+    return _read_timestamped_csv_by_row(path, n_values, columns)
+
+
+def _read_timestamped_csv_by_row(path: Path, n_values: int, columns: str) -> tuple[np.ndarray, np.ndarray]:
+    """The slow reader behind ``read_timestamped_csv``: raises the first problem with its line number."""
     rows = _data_lines(path)
     t_ns = np.empty(len(rows), dtype=np.int64)
     values = np.empty((len(rows), n_values), dtype=np.float64)
