@@ -55,6 +55,10 @@ class StaticInit:
     window: tuple[float, float]  # seconds
 
 
+#: stillness score (accel-norm std + g * gyro std) below which a window counts as low-motion
+LOW_MOTION_SCORE = 1.5
+
+
 def rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The smallest rotation taking unit direction a onto unit direction b."""
     a = a / np.linalg.norm(a)
@@ -104,8 +108,9 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
     yaw = np.arctan2(R_wb[1, 0], R_wb[0, 0])
     cz, sz = np.cos(-yaw), np.sin(-yaw)
     R_wb = np.array([[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]]) @ R_wb
-    # 0.05 m/s^2 accel-norm spread and 0.01 rad/s gyro spread are what a hovering vehicle shows
-    low_motion = score < 0.15
+    # a vehicle at rest with thrusters or rotors running vibrates: EuRoC's MAV on the ground scores 1.2
+    # (0.65 m/s^2 accel-norm spread, 0.05 rad/s gyro spread); walking or swimming scores well above 2
+    low_motion = score < LOW_MOTION_SCORE
     return StaticInit(R_wb=R_wb, gyro_bias=ww.mean(axis=0), gravity=g, low_motion=low_motion,
                       window=(float(t[start]), float(t[start + n - 1])))
 
