@@ -70,7 +70,7 @@ class KeyframeEstimate:
 class SmootherConfig:
     """Window and prior settings; sigmas are one standard deviation."""
 
-    lag_s: float = 5.0
+    lag_s: float = 3.0  # seconds of keyframes kept; longer windows cost more per update than they gain
     prior_rot_sigma: float = 1e-3  # rad: the first attitude is fixed by the gravity initialisation
     prior_pos_sigma: float = 1e-3  # m: the first position defines the world origin
     prior_vel_sigma: float = 0.5  # m/s: an AUV cruises below this
