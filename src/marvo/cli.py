@@ -66,8 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("out")
     s.add_argument("--water", default=None, help="Jerlov type (default: one drawn from --seed for the whole input)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--depth-scale", type=float, default=None, help="depth units per metre (TUM: 5000)")
-    s.add_argument("--intrinsics", type=_intrinsics, default=None, help="fx,fy,cx,cy")
+    s.add_argument("--depth-scale", type=float, default=None, help="depth units per metre (default: camera.yaml depth_scale, else 5000 for TUM, 1000 otherwise)")
+    s.add_argument("--intrinsics", type=_intrinsics, default=None, help="fx,fy,cx,cy (default: IN/camera.yaml or IN/intrinsics.txt)")
     _handler(s, "marvo.sim.syreanet:synth_underwater")
 
     # match

@@ -26,7 +26,7 @@ from tqdm import tqdm
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_imwrite, atomic_save_npz, atomic_write_text
 from marvo.physics.camera import depth_to_range
-from marvo.physics.water import WaterParams, render_underwater, sample_water
+from marvo.physics.water import JERLOV_TYPES, WaterParams, render_underwater, sample_water
 
 #: Largest RGB-to-depth timestamp gap (s) accepted when associating a TUM folder.
 MAX_ASSOCIATION_DT_S = 0.02
@@ -46,6 +46,8 @@ class FramePair:
 def synth_underwater(input, out, water=None, seed=0, depth_scale=None, intrinsics=None) -> int:
     """CLI handler of ``marvo synth underwater``; see the module docstring for the layout it writes."""
     root, out = Path(input), Path(out)
+    if water is not None and water not in JERLOV_TYPES:
+        raise MarvoError(f"--water {water}: unknown water type; use one of {' '.join(JERLOV_TYPES)} (Jerlov types)")
     if not root.is_dir():
         raise MarvoError(f"{root}: no such folder; pass a TUM RGB-D folder or one with color/ and depth/")
     pairs, is_tum = find_frame_pairs(root)
