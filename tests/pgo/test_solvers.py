@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from conftest import DATA, chain_graph
+from pgo_testdata import DATA, chain_graph
 from marvo.io.posegraph import read_pose_graph
 from marvo.pgo import solvers
 

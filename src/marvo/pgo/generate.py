@@ -95,7 +95,7 @@ def auv_survey_graph(rng: np.random.Generator, lanes: int = 4, poses_per_lane: i
     lane_of = np.arange(n) // poses_per_lane
     for j in range(n):
         for i in range(j):
-            if lane_of[j] - lane_of[i] == 1 and np.linalg.norm(truth[i, :2] - truth[j, :2]) < 1.5 * lane_spacing \
+            if j - i > 1 and lane_of[j] - lane_of[i] == 1 and np.linalg.norm(truth[i, :2] - truth[j, :2]) < 1.5 * lane_spacing \
                     and rng.random() < loop_probability / 3:
                 pairs.append((i, j))
     return _graph_from_truth(truth, pairs, rng, sigma_xy, sigma_theta, "auv-survey")

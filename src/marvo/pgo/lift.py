@@ -21,7 +21,7 @@ def _split(quats_xyzw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(yaw (N,), R_rp (N, 3, 3)) with R = Rz(yaw) R_rp."""
     R = Rotation.from_quat(quats_xyzw).as_matrix()
     yaw = np.arctan2(R[:, 1, 0], R[:, 0, 0])
-    R_rp = Rotation.from_euler("z", -yaw).as_matrix() @ R
+    R_rp = Rotation.from_euler("z", -yaw[:, None]).as_matrix() @ R
     return yaw, R_rp
 
 
@@ -43,6 +43,6 @@ def project_to_se2(graph: PoseGraph3D) -> PoseGraph2D:
 def lift_to_se3(graph: PoseGraph3D, planar_poses: np.ndarray) -> np.ndarray:
     """(N, 7) SE(3) poses: planar x, y, yaw with each pose's own roll, pitch and z from ``graph.poses``."""
     _, R_rp = _split(graph.poses[:, 3:7])
-    R = Rotation.from_euler("z", planar_poses[:, 2]).as_matrix() @ R_rp
+    R = Rotation.from_euler("z", planar_poses[:, 2:3]).as_matrix() @ R_rp
     q = Rotation.from_matrix(R).as_quat()
     return np.concatenate([planar_poses[:, :2], graph.poses[:, 2:3], q], 1)

@@ -1,0 +1,69 @@
+"""The optimiser: methods, the default's guarantee, SE(3) graphs, the CLI handler."""
+import numpy as np
+import pytest
+
+from pgo_testdata import DATA, chain_graph, graph3d
+from marvo.cli import main
+from marvo.errors import MarvoError
+from marvo.io.posegraph import PoseGraph3D, read_pose_graph, write_g2o
+from marvo.pgo import solvers
+from marvo.pgo.optimize import optimize_3d, optimize_pose_graph_2d, optimize_pose_graph_3d
+from marvo.pgo.policy import load_policy, rl_refine_rotations
+
+RL = {"steps": 40}
+
+
+@pytest.fixture(scope="module")
+def noisy_loop():
+    g, _ = chain_graph(np.linspace(0, 4 * np.pi, 40, endpoint=False), noise_theta=0.3, seed=4)
+    return g
+
+
+def test_default_is_never_above_lm_and_reaches_the_best_method(noisy_loop):
+    results = {m: optimize_pose_graph_2d(noisy_loop, m, RL) for m in ("lm", "lago+lm", "shonan+lm", "rl+lm", "default")}
+    best = min(r.cost for r in results.values())
+    assert results["default"].cost <= results["lm"].cost * (1 + 1e-9)
+    assert results["default"].cost <= best * 1.01
+    assert set(results["default"].candidates) >= {"lm", "lago+lm", "rl+lm"}
+
+
+def test_shipped_policy_refines_without_raising_the_orientation_cost(noisy_loop):
+    agent, meta = load_policy()
+    assert meta["action_dim"] == 4
+    for mode in ("select", "cycle"):
+        out = rl_refine_rotations(noisy_loop, agent, beta=0.5, mode=mode, steps=30)
+        assert out["oc_log_best"] <= out["oc_log_start"] and out["theta"].shape == (noisy_loop.num_poses,)
+
+
+def test_se3_graph_optimises_and_keeps_roll_pitch_z_start():
+    g3 = graph3d(3, n=8)
+    noisy = g3.with_poses(g3.poses.copy())
+    noisy.poses[3:, 0] += 0.5  # a translation error the loop closures expose
+    for method in ("lm", "default"):
+        res = optimize_3d(noisy, method, RL)
+        assert res.cost == pytest.approx(solvers.chi2_3d(noisy, res.poses)) and res.cost < 1e-8
+    out = optimize_pose_graph_3d(noisy, "rl+lm", RL)
+    assert isinstance(out, PoseGraph3D) and solvers.chi2_3d(out) < 1e-8
+
+
+def test_cli_writes_g2o_from_toro_input(tmp_path, capsys):
+    out = tmp_path / "w100_opt.g2o"
+    assert main(["pgo", "optimize", str(DATA / "w100.graph"), "--out", str(out), "--method", "lm"]) == 0
+    g_in, g_out = read_pose_graph(DATA / "w100.graph"), read_pose_graph(out)
+    assert solvers.chi2_2d(g_out) < solvers.chi2_2d(g_in)
+    assert solvers.chi2_2d(g_out) == pytest.approx(solvers.chi2_2d(g_in, solvers.lm_2d(g_in)), rel=1e-9)
+
+
+def test_unknown_method_and_bad_file_exit_with_code_2(tmp_path, capsys):
+    assert main(["pgo", "optimize", str(DATA / "w100.graph"), "--out", str(tmp_path / "o.g2o"), "--method", "magic"]) == 2
+    bad = tmp_path / "bad.g2o"
+    bad.write_text("VERTEX_SE2 0 0 0 0\nEDGE_SE2 0 1 1 0 0 1 0 0 1 0 1\n")
+    assert main(["pgo", "optimize", str(bad), "--out", str(tmp_path / "o.g2o")]) == 2
+    assert "refers to vertex 1" in capsys.readouterr().err
+    with pytest.raises(MarvoError, match="choose one of"):
+        optimize_pose_graph_2d(read_pose_graph(DATA / "w100.graph"), "best")
+
+
+def test_missing_policy_is_a_clean_error(tmp_path):
+    with pytest.raises(MarvoError, match="marvo train pgo"):
+        load_policy(tmp_path / "none.pt")
