@@ -1,0 +1,154 @@
+"""``marvo bench vo``: the paper's Table 2 on generated dives, written to BENCHMARKS.md.
+
+Methods: MARVO (default matcher, IMU, pressure, loop closures and PGO), MARVO without IMU, without
+pressure, with ``orb`` as the matcher; frame-to-frame ORB VO; ORB-SLAM3 monocular (when pyorbslam3 is
+installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
+cannot be downloaded here). Every trajectory is scored after Sim(3) alignment, as in the paper; MARVO's
+metric trajectories also after SE(3). Dives: ``--quick`` one 20 s survey in 7C water; otherwise 3 water
+types x survey/transect/loop, 60 s each.
+"""
+from __future__ import annotations
+
+import json as jsonlib
+import logging
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from marvo.errors import MarvoError
+from marvo.io.atomic import atomic_write_text
+
+log = logging.getLogger("marvo.eval")
+
+SECTION = "## Visual odometry"
+QUICK_DIVES = [("survey", "7C", 20.0)]
+FULL_DIVES = [(traj, water, 60.0) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
+RESOLUTION = (320, 240)
+RATE_HZ = 10.0
+
+
+def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str) -> Path:
+    try:
+        from marvo.sim.dive import synth_dive
+    except ImportError as err:
+        raise MarvoError(f"the dive simulator (marvo.sim.dive) is not available ({err}); it generates the benchmark dives") from err
+    synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=RESOLUTION,
+               rate=RATE_HZ, camera="down")
+    return out
+
+
+def _marvo_variants():
+    return [("MARVO", {}), ("MARVO no IMU", {"use_imu": False}), ("MARVO no pressure", {"use_pressure": False}),
+            ("MARVO orb matcher", {"matcher": "orb"})]
+
+
+def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None) -> list[dict]:
+    """Every method on one dive: one row per method with its metrics and runtime."""
+    from marvo.eval.orb_vo import run_orb_vo
+    from marvo.eval.trajectory import evaluate_files
+    from marvo.odometry.pipeline import run_sequence
+
+    rows = []
+    for name, kwargs in _marvo_variants():
+        out = work / name.replace(" ", "_")
+        s = run_sequence(seq, out, progress=False, **kwargs)
+        sim3 = evaluate_files(out / "trajectory.tum", seq, "sim3")
+        rows.append({"method": name, "ate_sim3_m": sim3["ate_sim3_m"], "ate_se3_m": sim3["ate_se3_m"],
+                     "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
+                     "path_m": sim3["path_length_m"], "vertical_rmse_m": sim3["vertical_rmse_m"],
+                     "rtf": s["real_time_factor"], "backend_p95_ms": s["backend_ms_p95"], "matcher": s["matcher"]})
+    baselines = [("ORB VO (frame-to-frame)", lambda o: run_orb_vo(seq, o))]
+    if vocabulary is not None:
+        from marvo.eval.orbslam import run_orbslam3
+
+        baselines.append(("ORB-SLAM3 mono", lambda o: run_orbslam3(seq, o, vocabulary)))
+    for name, fn in baselines:
+        tum = work / (name.split()[0] + ".tum")
+        info = fn(tum)
+        m = evaluate_files(tum, seq, "sim3")
+        rows.append({"method": name, "ate_sim3_m": m["ate_sim3_m"], "ate_se3_m": None, "rpe_deg_per_m": m["rpe_rot_deg_per_m"],
+                     "drift_pct": m["drift_pct"], "path_m": m["path_length_m"], "vertical_rmse_m": None,
+                     "rtf": info["real_time_factor"], "backend_p95_ms": None, "matcher": "orb"})
+    return rows
+
+
+def _fmt(v, spec=".3f"):
+    return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
+
+
+def markdown_section(results: list[dict], command: str, quick: bool) -> str:
+    """The BENCHMARKS.md section: mean over dives per method, then every dive."""
+    methods = list(dict.fromkeys(r["method"] for d in results for r in d["rows"]))
+    lines = [SECTION, "", f"Measured by `{command}` on {platform.node() or 'this machine'} "
+             f"({time.strftime('%Y-%m-%d')}), {len(results)} generated dive(s) at {RESOLUTION[0]}x{RESOLUTION[1]}, "
+             f"{RATE_HZ:g} Hz camera, 200 Hz IMU, pressure. ATE after Sim(3) alignment (as the paper's Table 2); "
+             "SE(3) ATE for the metric MARVO runs; RPE over 1 m segments; drift KITTI-style over 10-50 % of the path.",
+             "", "| method | ATE Sim(3) (m) | ATE SE(3) (m) | RPE (deg/m) | drift (%) | real-time factor | back end p95 (ms) |",
+             "|---|---|---|---|---|---|---|"]
+    for m in methods:
+        rows = [r for d in results for r in d["rows"] if r["method"] == m]
+
+        def mean(key):
+            vals = [r[key] for r in rows if r[key] is not None and np.isfinite(r[key])]
+            return float(np.mean(vals)) if vals else None
+
+        lines.append(f"| {m} | {_fmt(mean('ate_sim3_m'))} | {_fmt(mean('ate_se3_m'))} | {_fmt(mean('rpe_deg_per_m'))} | "
+                     f"{_fmt(mean('drift_pct'), '.2f')} | {_fmt(mean('rtf'), '.2f')} | {_fmt(mean('backend_p95_ms'), '.1f')} |")
+    lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | vertical RMSE | drift % |", "|---|---|---|---|---|---|---|"]
+    for d in results:
+        for r in d["rows"]:
+            lines.append(f"| {d['dive']} | {_fmt(r['path_m'], '.1f')} | {r['method']} | {_fmt(r['ate_sim3_m'])} | "
+                         f"{_fmt(r['ate_se3_m'])} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} |")
+    if quick:
+        lines += ["", "(`--quick`: one short dive; the full run uses 9 dives of 60 s.)"]
+    return "\n".join(lines) + "\n"
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with the ``## Visual odometry`` section replaced (or appended); other sections untouched."""
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, l in enumerate(lines) if l.strip() == SECTION), None)
+    if start is None:
+        sep = "" if not text or text.endswith("\n\n") else ("\n" if text.endswith("\n") else "\n\n")
+        return (text or "# Benchmarks\n\n") + sep + section
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    tail = "".join(lines[end:])
+    return "".join(lines[:start]) + section + ("\n" + tail if tail else "")
+
+
+def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md") -> int:
+    """CLI handler of ``marvo bench vo [--quick] [--json F] [--no-write]``."""
+    logging.basicConfig(level=logging.WARNING, format="marvo: %(levelname)s: %(message)s")
+    dives = QUICK_DIVES if quick else FULL_DIVES
+    results = []
+    with tempfile.TemporaryDirectory(prefix="marvo_bench_vo_") as tmp:
+        tmp = Path(tmp)
+        vocabulary = None
+        try:
+            import pyorbslam3  # noqa: F401
+
+            from marvo.eval.vocabulary import _frames_of, build_vocabulary, orb_descriptors, write_vocabulary
+
+            train = _synth(tmp / "vocab_dive", 20.0 if quick else 60.0, 1000, "3C", "survey")
+            desc, owners = orb_descriptors(_frames_of(train, 200))
+            vocabulary = tmp / "ORBvoc.txt"
+            write_vocabulary(vocabulary, build_vocabulary(desc, owners, 10, 3 if quick else 4), 10, 3 if quick else 4)
+        except ImportError:
+            log.warning("pyorbslam3 not installed: ORB-SLAM3 left out (pip install 'marvo[orbslam]')")
+        for n, (traj, water, seconds) in enumerate(dives):
+            name = f"{traj} {water} {seconds:g}s seed {n}"
+            print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
+            seq = _synth(tmp / f"dive{n}", seconds, n, water, traj)
+            results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary)})
+    command = "marvo bench vo" + (" --quick" if quick else "")
+    section = markdown_section(results, command, quick)
+    print(section)
+    if json:
+        atomic_write_text(json, jsonlib.dumps(results, indent=2) + "\n")
+    if not no_write:
+        path = Path(benchmarks_path)
+        atomic_write_text(path, replace_section(path.read_text() if path.exists() else "", section))
+    return 0
