@@ -25,6 +25,6 @@ def test_noise_is_unbiased_with_the_documented_variance():
 def test_bench_prints_every_case(capsys):
     from marvo.physics.bench import main
 
-    assert main(["1"]) == 0
+    assert main(["1", "64x48,32x24"]) == 0
     out = capsys.readouterr().out
-    assert out.count("render_underwater") == 6 and "Eq. 7 + Eq. 8" in out
+    assert out.count("render_underwater") == 6 and "64x48" in out and "Eq. 7 + Eq. 8" in out

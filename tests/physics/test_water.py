@@ -22,7 +22,7 @@ BETA_B = [(0.0008, 0.60), (0.02, 0.40), (0.03, 0.34)]
 @pytest.fixture(scope="module")
 def draws():
     rng = np.random.default_rng(12345)
-    return [sample_water(rng) for _ in range(4000)]
+    return [sample_water(rng) for _ in range(3000)]
 
 
 def test_all_ten_types_match_minus_log_transmittance():

@@ -1,7 +1,8 @@
-"""Timing of the numpy rendering path: ``python -m marvo.physics.bench [REPEATS]``.
+"""Timing of the numpy rendering path: ``python -m marvo.physics.bench [REPEATS] [WxH,WxH...]``.
 
 Prints milliseconds per frame of ``render_underwater`` (Eq. 1 with a range-dependent beta_D, clipping,
-optional Poisson-Gaussian noise and sRGB transfer) on one torch thread, at 640x480 and 320x240, and of
+optional Poisson-Gaussian noise and sRGB transfer) on one torch thread, at 640x480 and 320x240 unless
+sizes are given, and of
 the batched torch Eq. 7 + Eq. 8 on a (4, 3, 60, 80) batch (the matcher's 1/8 feature resolution).
 """
 from __future__ import annotations
@@ -27,12 +28,13 @@ def _ms_per_call(fn, repeats: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
     repeats = int(args[0]) if args else 10
+    sizes = [tuple(int(v) for v in wh.split("x")) for wh in args[1].split(",")] if len(args) > 1 else [(640, 480), (320, 240)]
     torch.set_num_threads(1)
     gen = np.random.default_rng(0)
     water = sample_water(gen, "3C")
     print("| case | ms/frame |")
     print("|---|---|")
-    for width, height in ((640, 480), (320, 240)):
+    for width, height in sizes:
         rgb = gen.random((height, width, 3), dtype=np.float32)
         rng_m = gen.uniform(1.0, 10.0, (height, width)).astype(np.float32)
         cases = {"linear, no noise": {}, "linear + noise": {"noise_rng": gen},
