@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-EXTRAS := rosbag,evo,test,baselines
+EXTRAS := rosbag,evo,test,baselines,orbslam
 
 .PHONY: setup demo test bench clean
 
