@@ -40,6 +40,8 @@ def test_inversion_stays_finite_at_long_range():
     assert torch.isfinite(J_hat).all()
     # the clamp bounds the gain on (I - backscatter) by exp(MAX_OPTICAL_DEPTH)
     assert J_hat.abs().max() <= np.exp(MAX_OPTICAL_DEPTH) * 2
+    # an unphysical negative beta (an untrained head) gives J_hat = I, not inf * 0
+    assert torch.equal(invert_formation(I, z, -beta, B_inf), I)
 
 
 def test_revised_model_limits_and_reduction_to_the_simplified_model():

@@ -64,7 +64,7 @@ def simplified_formation(J: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B
 
 
 def invert_formation(I: torch.Tensor, z: torch.Tensor, beta: torch.Tensor, B_inf: torch.Tensor) -> torch.Tensor:
-    """Eq. 7: ``J_hat = (I - B_inf (1 - exp(-tau))) exp(tau)`` with ``tau = min(beta z, MAX_OPTICAL_DEPTH)``.
+    """Eq. 7: ``J_hat = (I - B_inf (1 - exp(-tau))) exp(tau)``, ``tau = clamp(beta z, 0, MAX_OPTICAL_DEPTH)``.
 
     Shapes as ``simplified_formation``; returns ``J_hat (B, 3, H, W)``, unclipped. Exact inverse of
     ``simplified_formation`` wherever ``beta z < MAX_OPTICAL_DEPTH``; finite everywhere.
@@ -102,7 +102,7 @@ def _simplified(J, z, beta, B_inf):
 
 
 def _inverted(I, z, beta, B_inf):
-    tau = torch.clamp(beta * z, max=MAX_OPTICAL_DEPTH)
+    tau = torch.clamp(beta * z, 0.0, MAX_OPTICAL_DEPTH)  # a negative optical depth is unphysical: read as 0
     return (I - B_inf * (1.0 - torch.exp(-tau))) * torch.exp(tau)
 
 
