@@ -99,6 +99,12 @@ def test_a_failed_writer_leaves_no_frame_list(tmp_path):
         Sequence.open(tmp_path / "s")
 
 
+def test_writer_refuses_to_close_without_a_camera_calibration(tmp_path):
+    with pytest.raises(MarvoError, match="no calibration; call write_camera_yaml"):
+        with SequenceWriter(tmp_path / "s") as w:
+            w.add_frame(10, np.zeros((H, W, 3), np.uint8))
+
+
 @pytest.mark.parametrize("call, message", [
     (lambda w: w.add_frame(5, np.zeros((H, W, 3), np.uint8)), "strictly increasing"),
     (lambda w: w.add_frame(20, np.zeros((H + 1, W, 3), np.uint8)), "camera resolution"),

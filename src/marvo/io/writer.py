@@ -136,9 +136,12 @@ class SequenceWriter:
 
     # lifetime ----------------------------------------------------------------------------------------
     def close(self) -> None:
-        """Rename the streamed frame lists into place."""
+        """Rename the streamed frame lists into place; refuse a sequence whose camera has no calibration."""
         self._stack.close()
         self._lists.clear()
+        if self.frames_written and not (self.mav0 / "cam0" / "sensor.yaml").is_file():
+            raise MarvoError(f"{self.mav0 / 'cam0' / 'sensor.yaml'}: frames were written but no calibration; "
+                             f"call write_camera_yaml before close")
 
     def __enter__(self) -> "SequenceWriter":
         return self
