@@ -1,0 +1,93 @@
+"""PARA-LoFTR shapes and dtypes, the learned matcher's coordinate mapping and bad inputs."""
+import numpy as np
+import pytest
+import torch
+
+from marvo.matching.learned import LearnedMatcher
+from marvo.matching.para_loftr import PARALoFTR
+from marvo.matching.presets import PRESETS, build_config
+from marvo.errors import MarvoError
+
+
+@pytest.mark.parametrize("model", ["marvo", "loftr"])
+def test_forward_shapes_and_dtypes(model):
+    torch.manual_seed(0)
+    net = PARALoFTR(build_config("tiny", model, image_size=(96, 72))).eval()
+    net.coarse_matching.thr = 1e-4  # an untrained model is unsure: keep its matches to check their shapes
+    with torch.no_grad():
+        out = net({"image0": torch.rand(2, 3, 72, 96), "image1": torch.rand(2, 3, 72, 96)})
+    M = len(out["confidence"])
+    assert M > 0
+    assert out["keypoints0"].shape == (M, 2) and out["keypoints1"].shape == (M, 2)
+    assert out["keypoints0"].dtype == torch.float32 and out["batch_indexes"].dtype == torch.int64
+    assert out["conf_matrix"].shape == (2, 9 * 12, 9 * 12)
+    assert (out["keypoints0"][:, 0] % 8 == 0).all()  # coarse cells sit on pixel 8x
+    assert ((out["keypoints1"] - out["keypoints1"].round()).abs() <= 4 + 1e-4).all()
+    assert ("para0" in out) == (model == "marvo")
+    if model == "marvo":
+        assert out["para0"]["beta"].shape == (2, 3, 9, 12)
+
+
+def test_different_image_sizes_in_one_forward():
+    net = PARALoFTR(build_config("tiny", "marvo")).eval()
+    with torch.no_grad():
+        out = net({"image0": torch.rand(1, 3, 64, 96), "image1": torch.rand(1, 3, 80, 72)})
+    assert out["conf_matrix"].shape == (1, 8 * 12, 10 * 9)
+
+
+class _FixedModel(torch.nn.Module):
+    """Stands in for a network: returns matches at known model-frame pixels."""
+
+    conf = {"image_size": (64, 48)}
+
+    def forward(self, data):
+        k = torch.tensor([[0.0, 0.0], [63.0, 47.0], [31.5, 23.5]])
+        return {"keypoints0": k, "keypoints1": k, "confidence": torch.ones(3)}
+
+
+def test_matches_are_mapped_back_to_input_pixels():
+    m = LearnedMatcher.__new__(LearnedMatcher)
+    m.model, m.size = _FixedModel(), (64, 48)
+    rng = np.random.default_rng(0)
+    out = m.match(rng.random((96, 128, 3)), rng.random((48, 64)))
+    # image0 is twice the model size: model pixel x maps to (x + 0.5) * 2 - 0.5
+    assert np.allclose(out["keypoints0"], [[0.5, 0.5], [126.5, 94.5], [63.5, 47.5]])
+    assert np.allclose(out["keypoints1"], [[0, 0], [63, 47], [31.5, 23.5]])
+
+
+@pytest.fixture(scope="module")
+def untrained():
+    torch.manual_seed(0)
+    return LearnedMatcher(PARALoFTR(build_config("tiny", "marvo", image_size=(96, 72))), threshold=1e-4)
+
+
+@pytest.mark.parametrize("case", ["gray_vs_colour", "different_sizes", "tiny", "black", "uint16"])
+def test_bad_inputs_have_defined_results(untrained, case):
+    rng = np.random.default_rng(1)
+    img = (rng.random((120, 160, 3)) * 255).astype(np.uint8)
+    other = {
+        "gray_vs_colour": img[..., 1],
+        "different_sizes": img[10:100, 20:150],
+        "tiny": img[:5, :9],
+        "black": np.zeros_like(img),
+        "uint16": img.astype(np.uint16) * 257,
+    }[case]
+    out = untrained.match(img, other)
+    n = len(out["confidence"])
+    assert out["keypoints0"].shape == (n, 2) and out["keypoints0"].dtype == np.float32
+    if case in ("tiny", "black"):
+        assert n == 0
+    else:
+        h, w = other.shape[:2]
+        assert n > 0
+        assert (out["keypoints1"][:, 0] <= w - 1).all() and (out["keypoints1"][:, 1] <= h - 1).all()
+        assert (out["keypoints0"] >= -0.5).all() and (out["keypoints0"][:, 0] < 160).all()
+
+
+def test_presets_and_unknown_names():
+    assert set(PRESETS) == {"tiny", "small", "full"}
+    assert build_config("small", "loftr")["use_para"] is False
+    with pytest.raises(MarvoError, match="preset"):
+        build_config("huge")
+    with pytest.raises(MarvoError, match="model"):
+        build_config("tiny", "superglue")
