@@ -34,6 +34,11 @@ def test_all_ten_types_match_minus_log_transmittance():
         ["clear", "clear", "coastal", "coastal", "turbid", "turbid"]
 
 
+def test_type_names_are_case_insensitive():
+    assert sample_water(np.random.default_rng(0), "ia").type_name == "IA"
+    assert water_group("9c") == "turbid"
+
+
 def test_unknown_type_lists_the_valid_names():
     with pytest.raises(MarvoError, match="I IA IB II III 1C 3C 5C 7C 9C"):
         sample_water(np.random.default_rng(0), "muddy")

@@ -67,8 +67,7 @@ _B_INF_HUE = {
 
 def water_group(name: str) -> str:
     """``"clear"`` (I..III oceanic), ``"coastal"`` (1C, 3C, 5C) or ``"turbid"`` (7C, 9C)."""
-    _check_type(name)
-    return _GROUPS[name]
+    return _GROUPS[canonical_type(name)]
 
 
 @dataclass(frozen=True)
@@ -112,7 +111,7 @@ def sample_water(rng: np.random.Generator, water_type: str | None = None) -> Wat
     """Draw one water body around a Jerlov type's figures (``None``: draw the type uniformly first)."""
     if water_type is None:
         water_type = list(JERLOV_TYPES)[int(rng.integers(len(JERLOV_TYPES)))]
-    _check_type(water_type)
+    water_type = canonical_type(water_type)
     level = JERLOV_TYPES[water_type] * np.exp(rng.normal(0.0, 0.3) + rng.normal(0.0, _LEVEL_CHANNEL_SIGMA))
     decay = _MEDIAN_FIT[:, 1] * np.exp(rng.normal(0.0, 0.2))
     a, c = _MEDIAN_FIT[:, 0], _MEDIAN_FIT[:, 2] * np.exp(rng.normal(0.0, 0.25))
@@ -128,9 +127,12 @@ def sample_water(rng: np.random.Generator, water_type: str | None = None) -> Wat
     return WaterParams(water_type, coeffs, np.clip(beta_B, 1e-5, 5.0), B_inf, W)  # Sea-thru's bound 5
 
 
-def _check_type(name: str) -> None:
-    if name not in JERLOV_TYPES:
+def canonical_type(name: str) -> str:
+    """The library's spelling of a Jerlov type name given in any case (``"3c"`` -> ``"3C"``)."""
+    canonical = str(name).upper()
+    if canonical not in JERLOV_TYPES:
         raise MarvoError(f"unknown water type {name!r}; use one of {' '.join(JERLOV_TYPES)} (Jerlov types)")
+    return canonical
 
 
 def render_underwater(

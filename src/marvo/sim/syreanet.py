@@ -46,7 +46,7 @@ class FramePair:
 def synth_underwater(input, out, water=None, seed=0, depth_scale=None, intrinsics=None) -> int:
     """CLI handler of ``marvo synth underwater``; see the module docstring for the layout it writes."""
     root, out = Path(input), Path(out)
-    if water is not None and water not in JERLOV_TYPES:
+    if water is not None and str(water).upper() not in JERLOV_TYPES:
         raise MarvoError(f"--water {water}: unknown water type; use one of {' '.join(JERLOV_TYPES)} (Jerlov types)")
     if not root.is_dir():
         raise MarvoError(f"{root}: no such folder; pass a TUM RGB-D folder or one with color/ and depth/")
