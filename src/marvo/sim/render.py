@@ -175,6 +175,7 @@ def _slab(oz: float, dz: np.ndarray, norm: np.ndarray, hmin: float, hmax: float,
     t_enter = np.where(down, np.maximum((oz - hmax) / sink, 1e-3), 1e-3)
     t_cap = max_range / norm
     t_leave = np.where(down, np.minimum((oz - hmin) / sink, t_cap), t_cap if oz <= hmax else 0.0)
+    t_enter = np.minimum(t_enter, t_leave)  # a ray reaching the slab only beyond max range never enters
     return t_enter.astype(np.float32), t_leave.astype(np.float32)
 
 
