@@ -5,7 +5,7 @@ import pytest
 from marvo.errors import MarvoError
 from marvo.physics.formation import revised_formation, simplified_formation
 from marvo.physics.water import (
-    JERLOV_TYPES, REFERENCE_RANGE_M, render_underwater, sample_water, water_group,
+    JERLOV_TYPES, REFERENCE_RANGE_M, fit_through_medians, render_underwater, sample_water, water_group,
 )
 
 # water.md: per-metre transmittance Nrer (UWCNN's Jerlov table)
@@ -62,6 +62,15 @@ def test_draws_cover_the_real_photo_percentiles(draws):
     lo, mid, hi = np.percentile(B_inf, [10, 50, 95], axis=0)
     assert lo[0] < 0.2 and hi[0] > 0.7 and 0.25 < mid[0] < 0.5  # red spans 0-1, median 0.37
     assert lo[1] <= 0.32 and lo[2] <= 0.29 and hi[1] >= 0.99 and hi[2] >= 0.99
+
+
+def test_median_fit_passes_through_the_sea_thru_medians():
+    fit = fit_through_medians()
+    for z, medians in {2.0: (0.61, 0.34, 0.36), **BETA_D_MEDIAN}.items():
+        np.testing.assert_allclose(fit[:, 0] * np.exp(fit[:, 1] * z) + fit[:, 2], medians, rtol=1e-9)
+    assert np.all(fit[:, 1] < 0) and np.all(fit[:, 2] > 0)
+    with pytest.raises(MarvoError, match="equally spaced"):
+        fit_through_medians({1.0: (1, 1, 1), 2.0: (0.5, 0.5, 0.5), 7.0: (0.2, 0.2, 0.2)})
 
 
 def test_beta_D_decreases_with_range_and_matches_jerlov_at_the_reference_range():

@@ -1,8 +1,8 @@
 """How the water draws compare with the real-photo fits of ``reference/water.md``.
 
 ``python -m marvo.physics.calibration [N] [SEED]`` draws N water bodies (types drawn uniformly) and prints
-a markdown table of the draws' 10th/50th/90th percentiles beside the Sea-thru figures, plus the median
-beta_D per Jerlov type at 2, 5 and 12 m (N/8 draws per type). docs/physics.md quotes its output.
+a markdown table of the draws' 10th/50th/90th percentiles beside the Sea-thru figures, the beta_D shape
+solved through the Sea-thru medians, and the median beta_D per Jerlov type at 2, 5 and 12 m (N/8 draws per type). docs/physics.md quotes its output.
 """
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from marvo.physics.water import JERLOV_TYPES, sample_water
+from marvo.physics.water import JERLOV_TYPES, fit_through_medians, sample_water
 
 #: water.md: median [p10, p90] of Sea-thru fits on 107 real photo sets (None where not published).
 REAL_PHOTO_FITS = {
@@ -61,6 +61,12 @@ def main(argv: list[str] | None = None) -> int:
         for c, channel in enumerate("RGB"):
             med, lo, hi = REAL_PHOTO_FITS[key][c]
             print(f"| {key} | {channel} | {' / '.join(f'{v:.4g}' for v in table[:, c])} | {_real(med, lo, hi)} |")
+    print()
+    print("| channel | a | b (1/m) | c | median fit a exp(b z) + c at 2 / 7 / 12 m |")
+    print("|---|---|---|---|---|")
+    for channel, (a, b, c) in zip("RGB", fit_through_medians()):
+        at = " / ".join(f"{a * np.exp(b * z) + c:.3g}" for z in (2.0, 7.0, 12.0))
+        print(f"| {channel} | {a:.4g} | {b:.4g} | {c:.4g} | {at} |")
     print()
     print("| type | Jerlov beta (R G B) | median beta_D at 2 m | at 5 m | at 12 m |")
     print("|---|---|---|---|---|")

@@ -41,9 +41,26 @@ _GROUPS = {"I": "clear", "IA": "clear", "IB": "clear", "II": "clear", "III": "cl
 #: Range (m) at which a Jerlov coefficient is taken to equal beta_D.
 REFERENCE_RANGE_M = 5.0
 
-# Median Sea-thru fit beta_D(z) = a exp(b z) + c per channel, solved from the medians at 2, 7 and 12 m
-# (water.md); only its shape is used, normalised to 1 at the reference range.
-_MEDIAN_FIT = np.array([[1.157, -0.389, 0.0792], [0.608, -0.377, 0.0534], [0.637, -0.363, 0.0518]])
+#: Median beta_D (1/m, RGB) of the Sea-thru fits on 107 real photo sets at 2, 7 and 12 m (water.md).
+SEA_THRU_MEDIAN_BETA_D = {2.0: (0.61, 0.34, 0.36), 7.0: (0.155, 0.097, 0.102), 12.0: (0.09, 0.06, 0.06)}
+
+
+def fit_through_medians(medians: dict[float, tuple] = SEA_THRU_MEDIAN_BETA_D) -> np.ndarray:
+    """``(3, 3)`` per channel ``(a, b, c)`` of ``a exp(b z) + c`` through three equally spaced ranges.
+
+    With ``c`` the asymptote, equal spacing makes ``beta - c`` geometric: ``(m1 - c)^2 = (m0 - c)(m2 - c)``.
+    """
+    (z0, m0), (z1, m1), (z2, m2) = ((z, np.asarray(m, dtype=np.float64)) for z, m in sorted(medians.items()))
+    if not np.isclose(z1 - z0, z2 - z1):
+        raise MarvoError(f"fit_through_medians: ranges {z0}, {z1}, {z2} must be equally spaced")
+    c = (m0 * m2 - m1**2) / (m0 + m2 - 2.0 * m1)
+    b = np.log((m1 - c) / (m0 - c)) / (z1 - z0)
+    a = (m0 - c) * np.exp(-b * z0)
+    return np.stack([a, b, c], axis=1)
+
+
+# The median fit's shape, normalised to 1 at the reference range, carries each Jerlov coefficient.
+_MEDIAN_FIT = fit_through_medians()
 # Jerlov red coefficients span only 0.19-0.60 1/m, the real fits 0.32-1.26 at 2 m: red varies more.
 _LEVEL_CHANNEL_SIGMA = np.array([0.55, 0.12, 0.12])
 
