@@ -114,3 +114,21 @@ def test_scale_ratio_factor_error():
     assert f.error(v) == pytest.approx(0.0, abs=1e-12)
     v.update(2, np.array([np.log(2.0) + 0.5]))
     assert f.error(v) == pytest.approx(0.5 * 0.25)
+
+
+def test_stationary_factor_is_zero_for_pure_rotation_and_grows_with_translation():
+    from marvo.odometry.factors import stationary_factor
+
+    T_bs = gtsam.Pose3(gtsam.Rot3.Roll(np.pi), np.array([0.1, 0.0, 0.0]))
+    Ti = gtsam.Pose3(gtsam.Rot3.Yaw(0.3), np.array([1.0, 2.0, -5.0]))
+    Tci = Ti.compose(T_bs)
+    Tcj = gtsam.Pose3(Tci.rotation().compose(gtsam.Rot3.Pitch(0.05)), Tci.translation())  # turned in place
+    Tj = Tcj.compose(T_bs.inverse())
+    R_meas = Tci.between(Tcj).rotation().matrix()
+    f = stationary_factor(1, 2, R_meas, T_bs, gtsam.noiseModel.Isotropic.Sigma(6, 0.01))
+    v = gtsam.Values()
+    v.insert(1, Ti)
+    v.insert(2, Tj)
+    assert f.error(v) < 1e-12
+    v.update(2, Tj.compose(gtsam.Pose3(gtsam.Rot3(), np.array([0.02, 0.0, 0.0]))))
+    assert f.error(v) == pytest.approx(0.5 * (0.02 / 0.01) ** 2, rel=1e-6)

@@ -69,7 +69,7 @@ def plot_run(out: Path, est_t, est_T, gt_t=None, gt_T=None) -> list[str]:
     return files
 
 
-def write_run_report(out: Path, seq, viz: bool = False) -> dict:
+def write_run_report(out: Path, seq) -> dict:
     """metrics.json (SE(3) and Sim(3)) and plots for a finished run folder with ground truth in ``seq``."""
     out = Path(out)
     est_t, est_T = load_trajectory(out / "trajectory.tum")

@@ -108,6 +108,26 @@ def rotation_factor(key_i: int, key_j: int, R_meas: np.ndarray, T_bs: gtsam.Pose
     return gtsam.CustomFactor(noise, [key_i, key_j], error)
 
 
+def stationary_factor(key_i: int, key_j: int, R_meas: np.ndarray, T_bs: gtsam.Pose3,
+                      noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    """Relative rotation plus zero translation: the camera did not move (no parallax left after rotation).
+
+    Residual ``[Log(R_meas^T R_ij); t_ij]``: the visual residual with a zero baseline.
+    """
+    R_meas = np.asarray(R_meas, dtype=float)
+    unused_direction = np.array([0.0, 0.0, 1.0])
+    zero_baseline = -60.0  # log-scale: exp(-60) m, no baseline at all
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H):
+        Ti, Tj = values.atPose3(this.keys()[0]), values.atPose3(this.keys()[1])
+        if H is None:
+            return visual_residual(Ti, Tj, zero_baseline, R_meas, unused_direction, T_bs)
+        r, H[0], H[1], _ = visual_residual(Ti, Tj, zero_baseline, R_meas, unused_direction, T_bs, jacobians=True)
+        return r
+
+    return gtsam.CustomFactor(noise, [key_i, key_j], error)
+
+
 def depth_residual(T_wb: gtsam.Pose3, z_meas: float, t_b_sensor: np.ndarray, jacobians: bool = False):
     """World z of the pressure sensor minus the measured z (= -depth); Jacobian (1,6) w.r.t. X."""
     R = T_wb.rotation().matrix()

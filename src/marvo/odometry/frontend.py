@@ -29,6 +29,7 @@ class FrontendConfig:
     kf_max_interval_s: float = 1.0
     kf_min_interval_s: float = 0.1
     low_parallax_px: float = 4.0  # below: the translation direction is noise, keep only the rotation
+    stationary_parallax_px: float = 0.5  # below, with a pure-rotation fit: the camera did not move
     coverage_grid: tuple[int, int] = (8, 6)
     ratio_match_px: float = 1.5  # a keyframe keypoint seen in two pairs: same point within this
     min_ratio_points: int = 8
@@ -243,8 +244,6 @@ class KeyframeTracker:
         state = OK if num >= c.min_inliers_ok else DEGRADED
         self.best_inliers = max(self.best_inliers, num)
         parallax = rotation_compensated_parallax(p0, p1, R, self.K)
-        if t is None:
-            parallax = 0.0
         return FrameTrack(state=state, num_matches=n, num_inliers=num, inlier_confidence=float(conf[inl].sum()),
                           coverage=cov, parallax_px=parallax, R=R, t=t, kf_points=p0, frame_points=p1, match_ms=ms,
                           rotation_from_prior=rotation_from_prior)

@@ -101,7 +101,8 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
         has_direction = float(np.dot(u_ij, u_predicted)) > 0.0
     cons = VisualConstraint(kf_i=k_prev, kf_j=k, R_ij=R_ij, u_ij=u_ij, sigma_rot=BASE_SIGMA_ROT * rot_sd,
                             sigma_dir=BASE_SIGMA_DIR * sd * max(1.0, REFERENCE_PARALLAX_PX / max(track.parallax_px, 1e-3)),
-                            use_direction=has_direction)
+                            use_direction=has_direction,
+                            stationary=track.t is None and track.parallax_px < cfg.stationary_parallax_px)
     points = None
     if cons.use_direction:
         d_prev, d_new, ok = unit_baseline_depths(track.kf_points, track.frame_points, track.R, track.t, K)

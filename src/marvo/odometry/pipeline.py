@@ -203,7 +203,11 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     if seq.groundtruth is not None:
         from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
 
-        summary["metrics"] = write_run_report(out, seq, viz=viz)
+        summary["metrics"] = write_run_report(out, seq)
+    elif viz:
+        from marvo.eval.report import plot_run
+
+        summary["plots"] = plot_run(out, times, frame_T)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     seq.close()
     return summary
@@ -268,6 +272,8 @@ def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no
            f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")
     if "metrics" in summary:
         m = summary["metrics"]
-        msg += f"; ATE {m['ate_se3_m']:.3f} m (SE3), {m['ate_sim3_m']:.3f} m (Sim3), drift {m['drift_pct']:.2f} %"
+        from marvo.eval.trajectory import format_metrics
+
+        msg += f"; {format_metrics(m)}"
     print(f"marvo run: {msg}; outputs in {out}")
     return 0

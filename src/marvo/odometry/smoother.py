@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from marvo.odometry.factors import depth_factor, huber, rotation_factor, scale_ratio_factor, visual_factor
+from marvo.odometry.factors import (depth_factor, huber, rotation_factor, scale_ratio_factor, stationary_factor,
+                                    visual_factor)
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +54,7 @@ class VisualConstraint:
     sigma_rot: float
     sigma_dir: float
     use_direction: bool = True
+    stationary: bool = False  # no parallax at all: the camera stayed put (zero-translation factor)
     log_ratio: float | None = None
     ratio_sigma: float = 0.1
     previous_constraint: int | None = None
@@ -80,6 +82,7 @@ class SmootherConfig:
     motion_trans_sigma_per_s: float = 0.5  # m/s
     first_scale_sigma: float = 0.05  # log-units, fixes monocular scale when there is no IMU
     min_baseline_m: float = 0.02  # floor for the translation sigma of the visual factor
+    stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
     huber_k: float = 1.345
     relinearize_threshold: float = 0.01
 
@@ -192,6 +195,11 @@ class KeyframeSmoother:
     def _add_visual(self, c: VisualConstraint, k: int, t: float, guess: gtsam.Pose3,
                     graph: gtsam.NonlinearFactorGraph, values: gtsam.Values, stamps: dict) -> None:
         if c.kf_i not in self.estimates or c.kf_j != k or not self._key_alive(X(c.kf_i)):
+            return
+        if c.stationary:
+            sig = np.r_[np.full(3, c.sigma_rot), np.full(3, self.cfg.stationary_sigma_m)]
+            noise = huber(gtsam.noiseModel.Diagonal.Sigmas(sig), self.cfg.huber_k)
+            graph.add(stationary_factor(X(c.kf_i), X(k), c.R_ij, self.T_bs, noise))
             return
         if not c.use_direction:
             noise = huber(gtsam.noiseModel.Isotropic.Sigma(3, c.sigma_rot), self.cfg.huber_k)
