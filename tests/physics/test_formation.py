@@ -11,20 +11,20 @@ from marvo.physics.formation import (
 
 def _close(a, b, atol=1e-12):
     # numpy's check: torch.testing.assert_close spends seconds importing on its first call
-    np.testing.assert_allclose(a.detach().numpy(), b.detach().numpy(), rtol=0, atol=atol)
+    np.testing.assert_allclose(a.detach().cpu().numpy(), b.detach().cpu().numpy(), rtol=0, atol=atol)
 
 
-def _scene(b=2, h=5, w=7, seed=0, dtype=torch.float64):
+def _scene(b=2, h=5, w=7, seed=0, dtype=torch.float64, device="cpu"):
     g = torch.Generator().manual_seed(seed)
     J = torch.rand(b, 3, h, w, generator=g, dtype=dtype)
     z = 0.5 + 9.5 * torch.rand(b, 1, h, w, generator=g, dtype=dtype)
     beta = 0.02 + 0.8 * torch.rand(b, 3, h, w, generator=g, dtype=dtype)
     B_inf = torch.rand(b, 3, 1, 1, generator=g, dtype=dtype)
-    return J, z, beta, B_inf
+    return tuple(t.to(device) for t in (J, z, beta, B_inf))
 
 
-def test_inversion_recovers_J_where_transmission_is_not_negligible():
-    J, z, beta, B_inf = _scene()
+def test_inversion_recovers_J_where_transmission_is_not_negligible(device):
+    J, z, beta, B_inf = _scene(device=device)
     I = simplified_formation(J, z, beta, B_inf)
     J_hat = invert_formation(I, z, beta, B_inf)
     recoverable = (beta * z < MAX_OPTICAL_DEPTH).expand_as(J)
@@ -32,9 +32,9 @@ def test_inversion_recovers_J_where_transmission_is_not_negligible():
     _close(J_hat[recoverable], J[recoverable], atol=1e-10)
 
 
-def test_inversion_stays_finite_at_long_range():
-    J, _, beta, B_inf = _scene()
-    z = torch.full((2, 1, 5, 7), 1e4, dtype=torch.float64)
+def test_inversion_stays_finite_at_long_range(device):
+    J, _, beta, B_inf = _scene(device=device)
+    z = torch.full((2, 1, 5, 7), 1e4, dtype=torch.float64, device=device)
     I = simplified_formation(J, z, beta, B_inf)
     J_hat = invert_formation(I, z, beta, B_inf)
     assert torch.isfinite(J_hat).all()
@@ -44,9 +44,9 @@ def test_inversion_stays_finite_at_long_range():
     assert torch.equal(invert_formation(I, z, -beta, B_inf), I)
 
 
-def test_revised_model_limits_and_reduction_to_the_simplified_model():
-    J, z, beta, B_inf = _scene()
-    W = torch.tensor([0.9, 1.0, 1.1], dtype=torch.float64).view(1, 3, 1, 1)
+def test_revised_model_limits_and_reduction_to_the_simplified_model(device):
+    J, z, beta, B_inf = _scene(device=device)
+    W = torch.tensor([0.9, 1.0, 1.1], dtype=torch.float64, device=device).view(1, 3, 1, 1)
     zero = torch.zeros_like(z)
     _close(revised_formation(J, zero, beta, beta, B_inf, W), J * W)
     far = torch.full_like(z, 1e4)
@@ -54,8 +54,8 @@ def test_revised_model_limits_and_reduction_to_the_simplified_model():
     _close(revised_formation(J, z, beta, beta, B_inf), simplified_formation(J, z, beta, B_inf))
 
 
-def test_gradients_reach_beta_B_inf_and_z_through_gamma():
-    J, z, beta, B_inf = _scene(b=1, h=2, w=3)
+def test_gradients_reach_beta_B_inf_and_z_through_gamma(device):
+    J, z, beta, B_inf = _scene(b=1, h=2, w=3, device=device)
     I = simplified_formation(J, z, beta, B_inf).detach()
     B_pix = B_inf.expand(1, 3, 2, 3).clone()
 
@@ -69,9 +69,9 @@ def test_gradients_reach_beta_B_inf_and_z_through_gamma():
         assert t.grad is not None and t.grad.abs().sum() > 0
 
 
-def test_gamma_equals_eq8_by_hand():
-    I = torch.tensor([0.2, 0.4, 0.0], dtype=torch.float64).view(1, 3, 1, 1)
-    J_hat = torch.tensor([0.3, 0.2, 0.5], dtype=torch.float64).view(1, 3, 1, 1)
+def test_gamma_equals_eq8_by_hand(device):
+    I = torch.tensor([0.2, 0.4, 0.0], dtype=torch.float64, device=device).view(1, 3, 1, 1)
+    J_hat = torch.tensor([0.3, 0.2, 0.5], dtype=torch.float64, device=device).view(1, 3, 1, 1)
     eps = 1e-3
     by_hand = (0.3 / 0.201 + 0.2 / 0.401 + 0.5 / 0.001) / 3.0
     gamma = gamma_mask(I, J_hat, eps=eps)
