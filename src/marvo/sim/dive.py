@@ -1,0 +1,153 @@
+"""``marvo synth dive``: simulate a whole dive and write it as a sequence (DESIGN.md layout).
+
+Camera frames (RGB through the water model, metric z-depth, water fields), a 200 Hz IMU, a 20 Hz pressure
+sensor and ground truth at the IMU rate. Frames are rendered and written one at a time (memory stays
+bounded whatever the length); the dive is fully determined by the arguments and the seed.
+Besides ``mav0/`` the sequence root holds ``dive.yaml``: the arguments, the water draw and the sensor
+truths a reader cannot see (pressure offset), so a frame can be rendered again (the contact sheet does).
+"""
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+import numpy as np
+import yaml
+from tqdm import tqdm
+
+from marvo.errors import MarvoError
+from marvo.io.atomic import atomic_write_text
+from marvo.sim.camera import CameraRig
+from marvo.sim.imu import ImuNoise, ImuSimulator
+from marvo.sim.pressure import PressureSensor
+from marvo.sim.render import render_view
+from marvo.sim.scene import Seafloor
+from marvo.sim.trajectory import TrajectoryState, make_trajectory
+
+#: first timestamp of every simulated dive (2023-11-14, a plausible clock; readers see nanoseconds)
+T0_NS = 1_700_000_000_000_000_000
+_IMU_CHUNK = 4000  # samples of trajectory state evaluated at a time (20 s at 200 Hz)
+
+
+def parse_resolution(resolution) -> tuple[int, int]:
+    """(width, height) from a tuple or a 'WxH' string; MarvoError names the fix."""
+    try:
+        if isinstance(resolution, str):
+            w, h = (int(v) for v in resolution.lower().split("x"))
+        else:
+            w, h = (int(v) for v in resolution)
+    except (TypeError, ValueError):
+        raise MarvoError(f"resolution {resolution!r} is not WxH with positive integers; use e.g. --resolution 640x480")
+    return w, h
+
+
+def body_to_world(state: TrajectoryState) -> np.ndarray:
+    """(N, 4, 4) body-to-world poses T_WB."""
+    T = np.tile(np.eye(4), (len(state.t), 1, 1))
+    T[:, :3, :3] = state.R_WB
+    T[:, :3, 3] = state.p
+    return T
+
+
+def _streams(seed: int) -> dict[str, np.random.Generator]:
+    # one independent stream per sensor: changing the camera rate leaves the IMU noise unchanged
+    names = ("water", "imu", "pressure", "image")
+    return {n: np.random.default_rng(s) for n, s in zip(names, np.random.SeedSequence([int(seed) & 0xFFFFFFFF, 4]).spawn(len(names)))}
+
+
+def sample_times_ns(seconds: float, rate_hz: float) -> np.ndarray:
+    """Timestamps (ns) of a sensor running at ``rate_hz`` from t = 0 to ``seconds`` inclusive."""
+    n = int(np.floor(seconds * rate_hz + 1e-9)) + 1
+    return T0_NS + np.round(np.arange(n) * (1e9 / rate_hz)).astype(np.int64)
+
+
+def _seconds(t_ns: np.ndarray) -> np.ndarray:
+    return (np.asarray(t_ns) - T0_NS) * 1e-9
+
+
+def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", trajectory: str = "survey",
+               resolution=(640, 480), rate: float = 10.0, camera: str = "down", progress: bool = True) -> int:
+    """Simulate a dive into the sequence folder ``out``; returns 0 (the CLI's exit code)."""
+    with single_torch_thread():
+        return _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera, progress)
+
+
+@contextlib.contextmanager
+def single_torch_thread():
+    """Run the water model's torch kernels on one thread: on a shared CPU a second thread spins on
+    locks (measured 4x slower per frame at load 11 on 2 cores), and frames are rendered one at a time."""
+    import torch
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
+
+
+def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera, progress) -> int:
+    from marvo.io.writer import SequenceWriter
+    from marvo.physics.water import sample_water
+
+    width, height = parse_resolution(resolution)
+    rig = CameraRig(camera, width, height, float(rate))
+    seconds = float(seconds)
+    streams = _streams(seed)
+    water_params = sample_water(streams["water"], water)
+    scene = Seafloor(seed)
+    traj = make_trajectory(trajectory, scene, seconds, seed, camera)
+    imu_noise = ImuNoise()
+    baro = PressureSensor()
+    offset_pa = float(streams["pressure"].uniform(-baro.max_offset_pa, baro.max_offset_pa))
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise MarvoError(f"{out}: exists and is not a folder; pass a new folder for the sequence")
+
+    with SequenceWriter(out) as writer:
+        writer.write_camera_yaml(rig.K, np.zeros(4), (width, height), rig.rate_hz, rig.T_BS)
+        _write_inertial(writer, traj, imu_noise, streams["imu"], seconds)
+        t_p = sample_times_ns(seconds, baro.rate_hz)
+        depth_true = baro.sensor_depth(traj.state(_seconds(t_p)))
+        writer.write_pressure(t_p, baro.pressure(depth_true, offset_pa, streams["pressure"]), baro.sensor_yaml())
+        t_cam = sample_times_ns(seconds, rig.rate_hz)
+        for t_ns in tqdm(t_cam, desc=f"rendering {out.name}", unit="frame", disable=not progress):
+            T_WC = body_to_world(traj.state(_seconds([t_ns])))[0] @ rig.T_BS
+            view = render_view(scene, T_WC, rig.K, width, height, water_params, rng=streams["image"])
+            writer.add_frame(int(t_ns), view["rgb"], view["depth"],
+                             {"beta": view["beta"], "B_inf": view["B_inf"], "range": view["range"]})
+    _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa, scene)
+    return 0
+
+
+def _write_inertial(writer, traj, noise: ImuNoise, rng: np.random.Generator, seconds: float) -> None:
+    t_imu = sample_times_ns(seconds, noise.rate_hz)
+    imu = ImuSimulator(noise, rng)
+    gyro, accel, gt = [], [], []
+    for start in range(0, len(t_imu), _IMU_CHUNK):
+        state = traj.state(_seconds(t_imu[start:start + _IMU_CHUNK]))
+        m = imu.measure(state)
+        gyro.append(m["gyro"])
+        accel.append(m["accel"])
+        gt.append(np.hstack([state.p, state.quaternion_wxyz, state.v, m["bg"], m["ba"]]))
+    writer.write_imu(t_imu, np.vstack(gyro), np.vstack(accel), noise.sensor_yaml())
+    gt = np.vstack(gt)
+    writer.write_groundtruth(t_imu, gt[:, 0:3], gt[:, 3:7], gt[:, 7:10], gt[:, 10:13], gt[:, 13:16])
+
+
+def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, rate, camera, traj, offset_pa, scene) -> None:
+    record = {
+        "generator": "marvo synth dive",
+        "arguments": {"seconds": seconds, "seed": int(seed), "water": water.type_name, "trajectory": trajectory,
+                      "resolution": f"{resolution[0]}x{resolution[1]}", "rate": float(rate), "camera": camera},
+        "first_timestamp_ns": T0_NS,
+        "scene": {"seabed_depth_m": scene.seabed_depth_m, "tile_size_m": scene.tile_size_m,
+                  "resolution_m": scene.resolution_m},
+        "trajectory": {"speed_m_s": traj.speed, "altitude_m": traj.altitude, "path_length_m": traj.length,
+                       "rest_s": traj.rest_s, "ramp_s": traj.ramp_s},
+        "water": {"type": water.type_name, "beta_D_coeffs": np.asarray(water.beta_D_coeffs).tolist(),
+                  "beta_B": np.asarray(water.beta_B).tolist(), "B_inf": np.asarray(water.B_inf).tolist(),
+                  "W": np.asarray(water.W).tolist()},
+        "truth": {"pressure_offset_pa": offset_pa},
+    }
+    atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))

@@ -1,0 +1,68 @@
+"""The simulated IMU: specific force and body rates from the trajectory's analytic derivatives, plus
+white noise and bias random walks (continuous-time densities, Kalibr / EuRoC convention).
+
+Specific force ``a_B = R_WB^T (a_W - g_W)`` with ``g_W = (0, 0, -9.81)``: at rest the accelerometer
+reads +9.81 m/s^2 on the body's up axis. The IMU frame is the body frame (``T_BS`` = identity).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from marvo.sim.trajectory import TrajectoryState
+
+GRAVITY_M_S2 = 9.81
+GRAVITY_W = np.array([0.0, 0.0, -GRAVITY_M_S2])
+
+
+@dataclass(frozen=True)
+class ImuNoise:
+    """Continuous-time noise figures; defaults are EuRoC's ADIS16448 (reference/water.md)."""
+
+    gyroscope_noise_density: float = 1.6968e-4      # rad / s / sqrt(Hz)
+    gyroscope_random_walk: float = 1.9393e-5        # rad / s^2 / sqrt(Hz)
+    accelerometer_noise_density: float = 2.0e-3     # m / s^2 / sqrt(Hz)
+    accelerometer_random_walk: float = 3.0e-3       # m / s^3 / sqrt(Hz)
+    rate_hz: float = 200.0
+    initial_gyro_bias_std: float = 2.0e-3           # rad / s, turn-on bias spread
+    initial_accel_bias_std: float = 2.0e-2          # m / s^2
+
+    def sensor_yaml(self) -> dict:
+        """The imu0/sensor.yaml entries (EuRoC keys)."""
+        return {"gyroscope_noise_density": self.gyroscope_noise_density,
+                "gyroscope_random_walk": self.gyroscope_random_walk,
+                "accelerometer_noise_density": self.accelerometer_noise_density,
+                "accelerometer_random_walk": self.accelerometer_random_walk,
+                "rate_hz": self.rate_hz, "T_BS": np.eye(4)}
+
+
+def ideal_imu(state: TrajectoryState) -> tuple[np.ndarray, np.ndarray]:
+    """Noise-free body rates ``(N, 3)`` rad/s and specific force ``(N, 3)`` m/s^2 in the body frame."""
+    specific_force = np.einsum("nji,nj->ni", state.R_WB, state.a - GRAVITY_W)
+    return state.omega_B.copy(), specific_force
+
+
+class ImuSimulator:
+    """Adds noise to ideal readings, chunk by chunk, carrying the bias random walks across chunks."""
+
+    def __init__(self, noise: ImuNoise, rng: np.random.Generator):
+        self.noise = noise
+        self.rng = rng
+        self.gyro_bias = rng.normal(0.0, noise.initial_gyro_bias_std, 3)
+        self.accel_bias = rng.normal(0.0, noise.initial_accel_bias_std, 3)
+
+    def measure(self, state: TrajectoryState) -> dict[str, np.ndarray]:
+        """Noisy ``gyro``, ``accel`` ``(N, 3)`` and the biases ``bg``, ``ba`` ``(N, 3)`` in force at each sample."""
+        n = len(state.t)
+        dt = 1.0 / self.noise.rate_hz
+        gyro, accel = ideal_imu(state)
+        steps_g = self.rng.normal(0.0, self.noise.gyroscope_random_walk * np.sqrt(dt), (n, 3))
+        steps_a = self.rng.normal(0.0, self.noise.accelerometer_random_walk * np.sqrt(dt), (n, 3))
+        # the bias walks one step per sample; the chunk's last bias is where the next chunk starts
+        bg = self.gyro_bias + np.cumsum(steps_g, axis=0)
+        ba = self.accel_bias + np.cumsum(steps_a, axis=0)
+        self.gyro_bias, self.accel_bias = bg[-1].copy(), ba[-1].copy()
+        white_g = self.rng.normal(0.0, self.noise.gyroscope_noise_density / np.sqrt(dt), (n, 3))
+        white_a = self.rng.normal(0.0, self.noise.accelerometer_noise_density / np.sqrt(dt), (n, 3))
+        return {"gyro": gyro + bg + white_g, "accel": accel + ba + white_a, "bg": bg, "ba": ba}
