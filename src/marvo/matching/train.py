@@ -46,6 +46,27 @@ def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
     return sources, weights
 
 
+def merged_log(out: Path) -> Path:
+    """``OUT/training_log.csv``: every part of the training log (one per resume) in order, one header."""
+    parts = sorted(out.glob("metrics-part*.csv")) + [out / "metrics.csv"]
+    rows, header = [], []
+    import csv
+
+    for part in parts:
+        if part.is_file():
+            with open(part, newline="") as f:
+                reader = csv.DictReader(f)
+                header += [h for h in (reader.fieldnames or []) if h not in header]
+                rows += list(reader)
+    from marvo.io.atomic import atomic_open
+
+    with atomic_open(out / "training_log.csv", "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=header)
+        writer.writeheader()
+        writer.writerows(rows)
+    return out / "training_log.csv"
+
+
 def train_command(model="marvo", preset="small", out="runs/matcher", steps=None, resume=False, devices="auto",
                   num_nodes=1, stage="pretrain", init=None, rgbd=(), seed=0, batch_size=None) -> int:
     """CLI handler of ``marvo train matcher``."""
@@ -97,11 +118,15 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
         gradient_clip_val=1.0,
         deterministic=False,
     )
+    if resume and (out / "metrics.csv").is_file():
+        # Lightning's CSV logger starts metrics.csv afresh: keep the earlier part of the log beside it
+        parts = sorted(out.glob("metrics-part*.csv"))
+        (out / "metrics.csv").rename(out / f"metrics-part{len(parts):03d}.csv")
     trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
     if trainer.is_global_zero:
         meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,
                 "sources": [type(s).__name__ for s in sources], "threads": torch.get_num_threads(),
                 "train_conf": module.train_conf, "host_cpus": os.cpu_count()}
-        path = export_model(module.model, out / f"{model}-{preset}.pt", meta, out / "metrics.csv")
+        path = export_model(module.model, out / f"{model}-{preset}.pt", meta, merged_log(out))
         print(f"exported {path}")
     return 0

@@ -1,0 +1,113 @@
+"""Weights round trip and one-line errors; ``marvo match`` npz outputs; training writes checkpoints,
+every loss term in its log, resumes, and exports loadable weights."""
+import csv
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from marvo.cli import main
+from marvo.errors import MarvoError
+from marvo.matching import get_matcher
+from marvo.matching.para_loftr import PARALoFTR
+from marvo.matching.presets import build_config
+from marvo.matching.weights import export_checkpoint, export_model, load_model
+
+
+def test_export_load_round_trip(tmp_path):
+    torch.manual_seed(0)
+    net = PARALoFTR(build_config("tiny", "marvo", image_size=(96, 72))).eval()
+    path = export_model(net, tmp_path / "m.pt", {"steps": 3})
+    back = load_model(path)
+    # weights are stored in fp16: the loaded model holds exactly the fp16-rounded originals
+    theirs = back.state_dict()
+    for k, v in net.state_dict().items():
+        expect = v.half().float() if v.is_floating_point() else v
+        assert torch.equal(theirs[k], expect), k
+    assert back.conf == net.conf and not back.training
+    assert (tmp_path / "m.json").is_file()
+
+
+def test_missing_corrupt_and_incompatible_weights_raise_one_line_errors(tmp_path):
+    with pytest.raises(MarvoError, match="missing"):
+        load_model(tmp_path / "none.pt")
+    (tmp_path / "bad.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(MarvoError, match="cannot read"):
+        load_model(tmp_path / "bad.pt")
+    net = PARALoFTR(build_config("tiny", "marvo"))
+    path = export_model(net, tmp_path / "m.pt", {})
+    ckpt = torch.load(path, weights_only=False)
+    ckpt["conf"] = build_config("small", "marvo")  # weights of one size, config of another
+    torch.save(ckpt, tmp_path / "mismatch.pt")
+    with pytest.raises(MarvoError, match="does not fit") as err:
+        load_model(tmp_path / "mismatch.pt")
+    assert "\n" not in str(err.value)
+    with pytest.raises(MarvoError, match="no shipped weights|missing"):
+        get_matcher("marvo", preset="nonexistent")
+
+
+@pytest.fixture(scope="module")
+def image_pair(tmp_path_factory):
+    import skimage.data
+
+    d = tmp_path_factory.mktemp("imgs")
+    img = skimage.data.astronaut()[::2, ::2]
+    H = np.array([[1.0, 0.03, 6.0], [0.01, 1.0, 3.0], [0, 0, 1.0]])
+    cv2.imwrite(str(d / "a.png"), img[:, :, ::-1])
+    cv2.imwrite(str(d / "b.png"), cv2.warpPerspective(img, H, (256, 256))[:, :, ::-1])
+    cv2.imwrite(str(d / "black.png"), np.zeros((64, 64), np.uint8))
+    return d
+
+
+def test_match_cli_single_pair_and_viz(image_pair, tmp_path):
+    out = tmp_path / "m.npz"
+    rc = main(["match", str(image_pair / "a.png"), str(image_pair / "b.png"), "--out", str(out), "--matcher", "orb",
+               "--viz", str(tmp_path / "m.png")])
+    assert rc == 0
+    z = np.load(out)
+    assert set(z.files) == {"keypoints0", "keypoints1", "confidence"}
+    assert z["keypoints0"].shape[1] == 2 and len(z["keypoints0"]) == len(z["confidence"]) > 50
+    assert cv2.imread(str(tmp_path / "m.png")) is not None
+
+
+def test_match_cli_pair_list(image_pair, tmp_path):
+    lst = image_pair / "pairs.txt"
+    lst.write_text("# two pairs\na.png b.png\n\nblack.png a.png\n")
+    rc = main(["match", "--pairs", str(lst), "--out", str(tmp_path / "out"), "--matcher", "sift"])
+    assert rc == 0
+    first, second = np.load(tmp_path / "out" / "0.npz"), np.load(tmp_path / "out" / "1.npz")
+    assert len(first["keypoints0"]) > 20 and len(second["keypoints0"]) == 0
+
+
+def test_match_cli_bad_input_exits_2(image_pair, tmp_path, capsys):
+    assert main(["match", str(image_pair / "nope.png"), str(image_pair / "a.png"), "--out", str(tmp_path / "x.npz"),
+                 "--matcher", "orb"]) == 2
+    assert "no such image" in capsys.readouterr().err
+    (tmp_path / "l.txt").write_text("only_one.png\n")
+    assert main(["match", "--pairs", str(tmp_path / "l.txt"), "--out", str(tmp_path / "o"), "--matcher", "orb"]) == 2
+    assert main(["match", "--out", str(tmp_path / "o.npz"), "--matcher", "orb"]) == 2
+
+
+def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path):
+    from marvo.matching.train import train_command
+
+    out = tmp_path / "run"
+    assert train_command(model="marvo", preset="tiny", out=str(out), steps=2, seed=1) == 0
+    assert (out / "checkpoints" / "last.ckpt").is_file()
+    rows = list(csv.DictReader(open(out / "training_log.csv")))
+    logged = {k for r in rows for k, v in r.items() if v}
+    assert {"train/coarse", "train/fine", "train/photo", "train/phys", "train/total"} <= logged
+    assert train_command(model="marvo", preset="tiny", out=str(out), steps=3, resume=True, seed=1) == 0
+    ckpt = torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)
+    assert ckpt["global_step"] == 3
+    steps = [int(r["step"]) for r in csv.DictReader(open(out / "training_log.csv")) if r.get("train/total")]
+    assert steps == [0, 1, 2]  # the log of the first run survives the resume
+    model = load_model(out / "marvo-tiny.pt")
+    assert model.para is not None
+    path = export_checkpoint(out / "checkpoints" / "last.ckpt", tmp_path / "exp.pt")
+    assert load_model(path).num_parameters() == model.num_parameters()
+    with pytest.raises(MarvoError, match="nothing to resume"):
+        train_command(model="loftr", preset="tiny", out=str(tmp_path / "fresh"), steps=1, resume=True)
+    with pytest.raises(MarvoError, match="held-out"):
+        train_command(model="loftr", preset="tiny", out=str(tmp_path / "x"), steps=1, seed=10**7)
