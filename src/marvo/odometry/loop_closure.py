@@ -10,11 +10,16 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
 from marvo.errors import MarvoError
 from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_angle_deg
+from marvo.odometry.frontend import sampson_px, translation_given_rotation
+
+#: a homography with at least this fraction of the essential matrix's inliers means a planar scene
+PLANAR_INLIER_RATIO = 0.8
 
 log = logging.getLogger("marvo.odometry")
 
@@ -28,7 +33,7 @@ class LoopConfig:
     max_rotation_error_deg: float = 10.0
     max_direction_error_deg: float = 30.0
     min_baseline_for_direction_m: float = 0.2
-    sigma_rot_rad: float = np.radians(0.5)
+    sigma_rot_rad: float = np.radians(1.0)
     sigma_dir_rad: float = np.radians(2.0)
 
 
@@ -80,16 +85,48 @@ def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg:
     return pairs[: cfg.max_candidates]
 
 
+def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_guess: np.ndarray):
+    """(R, t unit, inliers) with X1 = R X0 + t, or None.
+
+    Over a flat seafloor the essential matrix is nearly degenerate and its decomposition often picks a
+    rotation several degrees off with a meaningless direction. When a homography explains the matches
+    about as well, its decomposition (up to four solutions) is used instead, keeping the solution whose
+    rotation is closest to the current estimate ``R_guess`` (camera i to j, as R).
+    """
+    try:
+        rel = estimate_relative_pose(k0, k1, K, K, thresh_px=1.0)
+    except cv2.error:
+        rel = None
+    e_inl = int((sampson_px(k0, k1, rel.R, rel.t, K) < 1.0).sum()) if rel is not None else 0
+    best = (rel.R, rel.t, e_inl) if rel is not None else None
+    if len(k0) >= 8:
+        Hm, mask = cv2.findHomography(k0, k1, cv2.RANSAC, 2.0)
+        h_inl = int(mask.sum()) if mask is not None else 0
+        if Hm is not None and h_inl >= PLANAR_INLIER_RATIO * e_inl:
+            n, Rs, ts, _ = cv2.decomposeHomographyMat(Hm, K)
+            cands = [(rotation_angle_deg(R_guess.T @ R), R, t.ravel()) for R, t in zip(Rs, ts)
+                     if np.linalg.norm(t) > 1e-9]
+            if cands:
+                _, R, t = min(cands, key=lambda c: c[0])
+                # the decomposition's translation is noisy; refit it on all matches with R held
+                t_refit, inl = translation_given_rotation(k0, k1, R, K, 1.0)
+                if t_refit is not None:
+                    best = (R, t_refit, int(inl.sum()))
+    return best
+
+
 def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
                 cfg: LoopConfig) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate."""
     m = matcher.match(img_i, img_j)
-    rel = estimate_relative_pose(m["keypoints0"], m["keypoints1"], K, K, thresh_px=1.0)
-    if rel is None or rel.num_inliers < cfg.min_inliers:
-        return None
-    R_meas = rel.R.T
-    u = -rel.R.T @ rel.t
     T_est = np.linalg.inv(T_i) @ T_j
+    found = relative_pose_planar_aware(np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float), K,
+                                       T_est[:3, :3].T)
+    if found is None or found[2] < cfg.min_inliers:
+        return None
+    R, t, num = found
+    R_meas = R.T
+    u = -R.T @ t
     if rotation_angle_deg(T_est[:3, :3].T @ R_meas) > cfg.max_rotation_error_deg:
         return None
     length = float(np.linalg.norm(T_est[:3, 3]))
@@ -103,7 +140,7 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
     T_ij = np.eye(4)
     T_ij[:3, :3] = R_meas
     T_ij[:3, 3] = t
-    return T_ij, loop_information(t if length > 1e-6 else u, length, cfg), rel.num_inliers
+    return T_ij, loop_information(t if length > 1e-6 else u, length, cfg), num
 
 
 def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.ndarray,

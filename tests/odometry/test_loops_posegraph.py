@@ -1,0 +1,97 @@
+"""Loop closures (candidates, verification, information) and the keyframe pose graph (export, SE(2)
+projection, optimisation with a loop)."""
+import gtsam
+import numpy as np
+import pytest
+
+from marvo.matching import get_matcher
+from marvo.odometry.loop_closure import LoopClosure, LoopConfig, candidate_pairs, loop_information, verify_loop
+from marvo.odometry.pose_graph import _from7, build_pose_graph, optimise_pose_graph, project_se2
+
+from odometry import synthetic as syn
+from odometry.planar_dive import render, seafloor_texture
+
+W, H = 160, 120
+K = np.array([[120.0, 0, 80], [0, 120.0, 60], [0, 0, 1.0]])
+
+
+def _camera(x, y, yaw, z=-5.0):
+    return gtsam.Pose3(gtsam.Rot3.Yaw(yaw), np.array([x, y, z])).compose(gtsam.Pose3(syn.T_BS_DOWN))
+
+
+@pytest.fixture(scope="module")
+def texture():
+    return seafloor_texture(3)
+
+
+def test_verify_loop_accepts_a_revisit_and_rejects_another_place(texture):
+    Ti, Tj = _camera(1.0, 1.0, 0.0), _camera(1.6, 1.2, 0.4)  # same area, turned, 0.6 m aside
+    img_i, img_j = render(texture, Ti, K, (W, H)), render(texture, Tj, K, (W, H))
+    drift = gtsam.Pose3(gtsam.Rot3.Yaw(0.03), np.array([0.1, -0.05, 0.0]))
+    Tj_est = drift.compose(Tj)  # the estimate has drifted a little
+    got = verify_loop(img_i, img_j, Ti.matrix(), Tj_est.matrix(), get_matcher("orb"), K, LoopConfig())
+    assert got is not None
+    T_ij, info, n = got
+    true = Ti.between(Tj)
+    assert n >= 40
+    angle = np.degrees(np.arccos(np.clip((np.trace(true.rotation().matrix().T @ T_ij[:3, :3]) - 1) / 2, -1, 1)))
+    assert angle < 3.0  # ORB on 160x120 frames, homography decomposition
+    t_true = np.asarray(true.translation())
+    cos = T_ij[:3, 3] @ t_true / np.linalg.norm(T_ij[:3, 3]) / np.linalg.norm(t_true)
+    assert cos > np.cos(np.radians(15))
+    assert np.all(np.linalg.eigvalsh(info) > 0)
+    far = render(texture, _camera(5.0, -4.0, 1.0), K, (W, H))
+    assert verify_loop(img_i, far, Ti.matrix(), Tj_est.matrix(), get_matcher("orb"), K, LoopConfig()) is None
+
+
+def test_loop_information_is_weak_along_the_direction():
+    u = np.array([1.0, 0.0, 0.0])
+    info = loop_information(u, 2.0, LoopConfig())
+    cov = np.linalg.inv(info[:3, :3])
+    assert cov[0, 0] > 50 * cov[1, 1] and np.isclose(cov[1, 1], cov[2, 2])
+
+
+def test_candidates_are_near_in_space_far_in_time():
+    pos = np.array([[0.0, 0, 0], [5.0, 0, 0], [10.0, 0, 0], [0.5, 0.2, 0], [5.2, 0, 0]])
+    times = np.array([0.0, 10.0, 20.0, 30.0, 40.0])
+    thumbs = [np.ones(4) / 2] * 5
+    pairs = candidate_pairs(pos, times, thumbs, LoopConfig(radius_m=1.0, min_time_gap_s=15.0))
+    assert {(i, j) for _, i, j in pairs} == {(0, 3), (1, 4)}
+
+
+def _square_loop(n_side=5, step=1.0):
+    """Keyframe camera poses around a square, with the estimate drifting in yaw."""
+    truth, est = [], []
+    yaw_drift = 0.0
+    p, yaw = np.zeros(3), 0.0
+    for side in range(4):
+        for _ in range(n_side):
+            truth.append(gtsam.Pose3(gtsam.Rot3.Yaw(yaw), p.copy()).matrix())
+            p = p + step * np.array([np.cos(yaw), np.sin(yaw), 0.0])
+        yaw += np.pi / 2
+    truth = np.array(truth)
+    est = [truth[0]]
+    for a in range(1, len(truth)):
+        rel = np.linalg.inv(truth[a - 1]) @ truth[a]
+        yaw_drift = 0.01  # a hundredth of a radian per step
+        est.append(est[-1] @ gtsam.Pose3(gtsam.Rot3.Yaw(yaw_drift), np.zeros(3)).matrix() @ rel)
+    return truth, np.array(est)
+
+
+def test_pose_graph_loop_edge_pulls_the_drifted_square_closed():
+    truth, est = _square_loop()
+    n = len(truth)
+    loop_T = np.linalg.inv(truth[n - 1]) @ truth[0]  # last keyframe sees the first again
+    loop = LoopClosure(i=0, j=n - 1, T_ij=np.linalg.inv(loop_T), information=np.diag([1e4] * 3 + [1e5] * 3),
+                       inliers=100, appearance=1.0)
+    graph = build_pose_graph(list(range(n)), est, [loop])
+    assert graph.num_edges == n  # n-1 odometry + 1 loop
+    g2, aside = project_se2(graph)
+    np.testing.assert_allclose(g2.poses[:, :2], est[:, :2, 3], atol=1e-9)
+    np.testing.assert_allclose(aside[:, 0], est[:, 2, 3], atol=1e-9)
+    opt, info = optimise_pose_graph(graph, est, None, np.eye(4), None)
+    end_before = np.linalg.norm(est[-1][:3, 3] - truth[-1][:3, 3])
+    end_after = np.linalg.norm(opt[-1][:3, 3] - truth[-1][:3, 3])
+    assert end_after < 0.3 * end_before
+    # measurements round-trip through the (x y z qx qy qz qw) rows
+    np.testing.assert_allclose(_from7(graph.measurements[0]), np.linalg.inv(est[0]) @ est[1], atol=1e-9)
