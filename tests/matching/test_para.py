@@ -15,7 +15,7 @@ def _logit(p):
 
 def test_gamma_matches_an_independent_inversion_on_known_fields():
     torch.manual_seed(0)
-    para = PARA(8, {"hidden": 8, "gamma_max": 1e6}).eval()
+    para = PARA(8, {"hidden": 8, "gamma_min": 0.0, "gamma_max": 1e6}).eval()
     beta = np.array([0.4, 0.15, 0.1])
     b_inf = np.array([0.1, 0.45, 0.55])
     # heads with zero weights output their bias: the fields become the known constants
@@ -50,7 +50,7 @@ def test_fields_are_physical_and_shapes_follow_the_grid():
     assert (out["beta"] > 0).all() and (out["beta"] < c["beta_max"]).all()
     assert (out["B_inf"] > 0).all() and (out["B_inf"] < 1).all()
     assert (out["z"] >= c["z_min"]).all() and (out["z"] <= c["z_max"]).all()
-    assert (out["gamma"] >= 0).all() and (out["gamma"] <= c["gamma_max"]).all()
+    assert (out["gamma"] >= c["gamma_min"]).all() and (out["gamma"] <= c["gamma_max"]).all()
 
 
 def test_corrected_features_depend_on_gamma():

@@ -27,11 +27,12 @@ def _to_tensor(rgb: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, fl
 class LearnedMatcher(Matcher):
     """A ``PARALoFTR`` (with or without PARA) as a ``Matcher``; ``threshold`` filters coarse confidence."""
 
-    def __init__(self, model: PARALoFTR, threshold: float | None = None):
+    def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None):
+        """``resolution`` (W, H) overrides the preset's working size (the weights run at any size)."""
         self.model = model.eval()
         if threshold is not None:
             self.model.coarse_matching.thr = float(threshold)
-        self.size = tuple(model.conf["image_size"])
+        self.size = tuple(resolution or model.conf["image_size"])
 
     @classmethod
     def from_shipped(cls, model: str, preset: str = "small", weights: str | Path | None = None, **kw) -> "LearnedMatcher":

@@ -29,7 +29,7 @@ class PARA(nn.Module):
         beta:   (B, 3, h, w) in (0, beta_max) 1/m
         B_inf:  (B, 3, h, w) in (0, 1)
         z:      (B, 1, h, w) the predicted depth proxy in (z_min, z_max) metres
-        gamma:  (B, 1, h, w) the correction mask, clamped to [0, gamma_max]
+        gamma:  (B, 1, h, w) the correction mask, clamped to [gamma_min, gamma_max]
         image_c:(B, 3, h, w) the image bilinearly resized to the feature grid
     """
 
@@ -38,7 +38,8 @@ class PARA(nn.Module):
         "beta_max": 2.5,
         "z_min": 0.2,
         "z_max": 15.0,
-        "gamma_max": 10.0,
+        "gamma_min": 0.25,
+        "gamma_max": 4.0,
         "gamma_eps": 1e-3,
     }
 
@@ -77,6 +78,8 @@ class PARA(nn.Module):
         z_used = out["z"] if z_gt is None else z_gt
         j_hat = invert_formation(out["image_c"], z_used, out["beta"], out["B_inf"])
         gamma = gamma_mask(out["image_c"], j_hat, eps=self.conf["gamma_eps"])
-        gamma = gamma.clamp(0.0, self.conf["gamma_max"])
+        # bounded both ways: Gamma = 0 (J_hat < 0 where predicted backscatter exceeds I) would zero the
+        # cell's features and make it unmatchable; early in training that is most of the image
+        gamma = gamma.clamp(self.conf["gamma_min"], self.conf["gamma_max"])
         out.update({"gamma": gamma, "feat": self.feature_norm(gamma * feat)})
         return out

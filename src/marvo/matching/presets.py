@@ -19,7 +19,10 @@ _PARA = {
     "beta_max": 2.5,  # 1/m; Jerlov 9C blue is 1.24, Sea-thru p90 at 2 m is 1.26
     "z_min": 0.2,  # metres; the depth proxy's range covers AUV camera ranges (1-10 m) with margin
     "z_max": 15.0,
-    "gamma_max": 10.0,  # Gamma is clamped to [0, gamma_max]: J_hat / I explodes on black pixels
+    # Gamma is clamped to [gamma_min, gamma_max]: J_hat / I explodes on dark pixels and goes negative
+    # where the predicted backscatter exceeds I; a zero Gamma would erase those cells' features
+    "gamma_min": 0.25,
+    "gamma_max": 4.0,
     "gamma_eps": 1e-3,
 }
 

@@ -19,7 +19,7 @@ from marvo.matching.presets import MODELS, build_config
 #: Default steps, batch size and checkpoint period per preset.
 SCHEDULES = {
     "tiny": {"steps": 300, "batch_size": 2, "checkpoint_every": 50},
-    "small": {"steps": 20000, "batch_size": 1, "checkpoint_every": 100},
+    "small": {"steps": 20000, "batch_size": 1, "checkpoint_every": 50},
     "full": {"steps": 200000, "batch_size": 4, "checkpoint_every": 1000},
 }
 #: Pair streams with these seeds feed training; the benchmark draws from seeds at and above this.

@@ -37,6 +37,8 @@ def export_model(model: PARALoFTR, path: str | Path, meta: dict[str, Any], log_c
     atomic_write_text(path.with_suffix(".json"), json.dumps({"conf": model.conf, "meta": meta}, indent=1, default=str) + "\n")
     if log_csv is not None and Path(log_csv).is_file():
         shutil.copyfile(log_csv, path.with_suffix(".log.csv"))
+    for p in (path, path.with_suffix(".json")):
+        p.chmod(0o644)  # shipped package data: readable by every user
     return path
 
 
@@ -73,7 +75,9 @@ def load_model(path: str | Path) -> PARALoFTR:
         return _model_from_lightning(ckpt, path)
     if not isinstance(ckpt, dict) or ckpt.get("format") != FORMAT or "conf" not in ckpt:
         raise MarvoError(f"{path}: not a MARVO weights file (format {FORMAT}); export it with `marvo train matcher`")
-    return _build(ckpt["conf"], ckpt["state_dict"], path)
+    model = _build(ckpt["conf"], ckpt["state_dict"], path)
+    model.meta = dict(ckpt.get("meta", {}))
+    return model
 
 
 def load_meta(path: str | Path) -> dict[str, Any]:

@@ -1,0 +1,189 @@
+"""``marvo bench matching``: pose AUC of every matcher on held-out pairs, per water group, plus real
+RGB-D frames through the physics; matches per pair, inlier ratio, time per pair, parameter counts.
+
+Protocol (LoFTR's): relative pose from the matches by essential matrix + RANSAC (0.5 px threshold),
+error = max(angular rotation error, angular translation error), a failed estimate counts as infinite,
+AUC at 5/10/20 degrees. Held-out pairs use seeds from ``HELD_OUT_SEED`` on, which training refuses.
+Results go to ``--json`` and to the ``## Matching`` section of BENCHMARKS.md (unless ``--no-write``).
+"""
+from __future__ import annotations
+
+import json as jsonlib
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from marvo.errors import MarvoError
+from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error
+from marvo.io.atomic import atomic_write_text
+
+GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
+MATCHERS = ("orb", "sift", "xfeat", "loftr", "marvo-nophys", "marvo")
+KINECT = ("rgbd_slambook/kinect_5frames", (518.0, 519.0, 325.5, 253.5))
+SECTION = "## Matching"
+
+
+def _uint8(img: np.ndarray) -> np.ndarray:
+    return np.clip(np.round(img * 255.0), 0, 255).astype(np.uint8)
+
+
+def held_out_pairs(split: str, n: int):
+    """Yield ``n`` held-out pairs of ``split`` (``sim-<group>``, ``planar-<group>`` or ``rgbd-real``)."""
+    from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
+    from marvo.matching.sim_pairs import SimPairSource
+    from marvo.matching.train import HELD_OUT_SEED
+
+    kind, group = split.split("-", 1)
+    if kind == "rgbd":
+        root = _kinect_root()
+        src = RGBDPairSource(root, (320, 240), HELD_OUT_SEED, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
+        combos = [(i, j) for i in range(len(src.frames)) for j in range(i + 1, len(src.frames))]
+        types = [t for g in GROUPS.values() for t in g]
+        for k in range(min(n, len(combos))):
+            yield src.pair(*combos[k], water_type=types[k % len(types)])
+        return
+    types = GROUPS[group]
+    seed = HELD_OUT_SEED + list(GROUPS).index(group)
+    src = (SimPairSource if kind == "sim" else PlanarPairSource)((320, 240), seed, water_types=types)
+    for _ in range(n):
+        yield src.sample()
+
+
+def _kinect_root() -> Path:
+    here = Path(__file__).resolve().parents[3]
+    for candidate in (here.parent / "shared" / "data" / KINECT[0], here / "tests" / "data" / "rgbd" / "kinect"):
+        if candidate.is_dir():
+            return candidate
+    raise MarvoError("no RGB-D frames: expected ../shared/data/rgbd_slambook/kinect_5frames or tests/data/rgbd/kinect")
+
+
+def evaluate_pair(matcher, pair) -> dict:
+    """Matches, inliers and pose error of one matcher on one pair."""
+    res = matcher.match(_uint8(pair["image0"]), _uint8(pair["image1"]))
+    K = pair["K"].astype(np.float64)
+    T = pair["T_0to1"].astype(np.float64)
+    n = len(res["keypoints0"])
+    est = estimate_relative_pose(res["keypoints0"], res["keypoints1"], K, K, thresh_px=0.5)
+    if est is None:
+        return {"matches": n, "inlier_ratio": 0.0, "error": float("inf")}
+    err_R, err_t = relative_pose_error(T[:3, :3], T[:3, 3], est.R, est.t)
+    return {"matches": n, "inlier_ratio": est.num_inliers / max(n, 1), "error": max(err_R, err_t)}
+
+
+def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int) -> float:
+    """Mean seconds per pair at ``size`` (W, H); learned matchers run natively at that size."""
+    from marvo.matching.learned import LearnedMatcher
+
+    if isinstance(matcher, LearnedMatcher):
+        matcher = LearnedMatcher(matcher.model, resolution=size)
+    imgs = [(cv2.resize(_uint8(p["image0"]), size), cv2.resize(_uint8(p["image1"]), size)) for p in pairs]
+    matcher.match(*imgs[0])  # warm-up: first-call allocations and lazy imports
+    t0 = time.perf_counter()
+    for k in range(repeats):
+        matcher.match(*imgs[k % len(imgs)])
+    return (time.perf_counter() - t0) / repeats
+
+
+def load_matchers(names) -> tuple[dict, dict]:
+    """The matchers that load here; the others with the one-line reason."""
+    from marvo.matching import get_matcher
+
+    loaded, missing = {}, {}
+    for name in names:
+        try:
+            loaded[name] = get_matcher(name)
+        except MarvoError as e:
+            missing[name] = str(e)
+    return loaded, missing
+
+
+def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
+    """Every matcher on every split; returns the results dict (the ``--json`` content)."""
+    import torch
+
+    per_split = 2 if quick else 8
+    splits = splits or [f"{k}-{g}" for k in ("sim", "planar") for g in GROUPS] + ["rgbd-real"]
+    loaded, missing = load_matchers(matchers)
+    rows: dict[str, dict[str, list]] = {m: {} for m in loaded}
+    timing_pairs = []
+    for split in splits:
+        n = 10 if split == "rgbd-real" and not quick else per_split
+        for pair in tqdm(list(held_out_pairs(split, n)), desc=f"bench matching {split}", unit="pair"):
+            if len(timing_pairs) < 3:
+                timing_pairs.append(pair)
+            for name, m in loaded.items():
+                rows[name].setdefault(split, []).append(evaluate_pair(m, pair))
+    results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "quick": quick,
+               "torch_threads": torch.get_num_threads(), "missing": missing, "matchers": {}}
+    for name, m in loaded.items():
+        entry = {"parameters": m.num_parameters(), "splits": {}}
+        for split, evals in rows[name].items():
+            errors = np.array([e["error"] for e in evals])
+            entry["splits"][split] = {
+                "pairs": len(evals),
+                "auc": [round(100 * a, 1) for a in pose_auc(errors, (5, 10, 20))],
+                "matches": float(np.mean([e["matches"] for e in evals])),
+                "inlier_ratio": float(np.mean([e["inlier_ratio"] for e in evals])),
+            }
+        reps = 2 if quick else 5
+        entry["seconds_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps)
+        entry["seconds_640x480"] = time_matcher(m, timing_pairs, (640, 480), reps)
+        if hasattr(m, "model"):
+            entry["trained_steps"] = getattr(m.model, "meta", {}).get("steps")
+        results["matchers"][name] = entry
+    return results
+
+
+def markdown_section(results: dict, command: str) -> str:
+    """The ``## Matching`` section of BENCHMARKS.md for ``results``."""
+    ms = results["matchers"]
+    splits = list(next(iter(ms.values()))["splits"]) if ms else []
+    lines = [SECTION, "", f"Measured {results['when']} with `{command}` ({'quick' if results['quick'] else 'full'} run, "
+             f"{results['torch_threads']} torch threads, 2 shared CPU cores, no GPU). Pose AUC@5/10/20 (%) from "
+             "essential matrix + RANSAC at 0.5 px (LoFTR's protocol); pairs per split in brackets.", ""]
+    lines.append("| matcher | params | " + " | ".join(f"{s} ({ms[next(iter(ms))]['splits'][s]['pairs']})" for s in splits)
+                 + " | s/pair 320x240 | s/pair 640x480 |")
+    lines.append("|---" * (len(splits) + 4) + "|")
+    for name, e in ms.items():
+        cells = ["/".join(f"{a:.1f}" for a in e["splits"][s]["auc"]) for s in splits]
+        lines.append(f"| {name} | {e['parameters'] / 1e6:.2f} M | " + " | ".join(cells)
+                     + f" | {e['seconds_320x240']:.3f} | {e['seconds_640x480']:.3f} |")
+    lines += ["", "Matches per pair / RANSAC inlier ratio:", "",
+              "| matcher | " + " | ".join(splits) + " |", "|---" * (len(splits) + 1) + "|"]
+    for name, e in ms.items():
+        lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['matches']:.0f} / {e['splits'][s]['inlier_ratio']:.2f}"
+                                                   for s in splits) + " |")
+    for name, why in results.get("missing", {}).items():
+        lines += ["", f"Not run: `{name}`: {why}"]
+    return "\n".join(lines) + "\n"
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with its ``## Matching`` section replaced by ``section`` (appended when absent)."""
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, l in enumerate(lines) if l.rstrip() == SECTION), None)
+    if start is None:
+        return text.rstrip("\n") + "\n\n" + section
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return "".join(lines[:start]) + section + ("\n" if end < len(lines) else "") + "".join(lines[end:])
+
+
+def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md") -> int:
+    """CLI handler of ``marvo bench matching``."""
+    command = "marvo bench matching" + (" --quick" if quick else "")
+    results = run_benchmark(quick)
+    if not results["matchers"]:
+        raise MarvoError("no matcher could be loaded; see `marvo match --help` and install the shipped weights")
+    section = markdown_section(results, command)
+    print(section)
+    if json:
+        atomic_write_text(json, jsonlib.dumps(results, indent=1) + "\n")
+    if not no_write:
+        path = Path(benchmarks_path)
+        old = path.read_text() if path.is_file() else "# Benchmarks\n"
+        atomic_write_text(path, replace_section(old, section))
+    return 0
