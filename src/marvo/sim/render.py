@@ -15,7 +15,9 @@ Rays are scaled so that their camera z component is 1: the ray parameter *is* th
 """
 from __future__ import annotations
 
+import concurrent.futures
 import functools
+import os
 
 import numpy as np
 
@@ -28,7 +30,11 @@ MAX_RANGE_M = 20.0
 #: the water model sees this range where a ray hits nothing (open water: pure backscatter)
 OPEN_WATER_RANGE_M = 1000.0
 COARSE_BLOCK = 4
-_REFINE_ITERATIONS = 4
+#: ray-casting threads (MARVO_SIM_THREADS overrides; the machine this was tuned on has 2 cores)
+_THREADS = max(1, int(os.environ.get("MARVO_SIM_THREADS", min(2, os.cpu_count() or 1))))
+_MAX_REFINE_ITERATIONS = 10
+#: vertical distance from ray point to ground at which the intersection counts as found
+_TOLERANCE_M = 2e-4
 # light: a uniform sky dome plus a directional downwelling component, 25 degrees off vertical
 _SUN = np.array([np.sin(np.radians(25.0)) * np.cos(0.6), np.sin(np.radians(25.0)) * np.sin(0.6), np.cos(np.radians(25.0))])
 _SKY_SHARE = 0.55
@@ -147,16 +153,37 @@ def _march(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray) -> np.n
     return result
 
 
+def _march_parallel(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray) -> np.ndarray:
+    """``_march`` on interleaved halves of the rays in two threads (numpy releases the GIL in its
+    kernels, so both cores work); small bundles run inline."""
+    n = len(rays.dx)
+    if n < 20000 or _THREADS < 2:
+        return _march(ground, rays, t0, t1)
+    parts = [np.arange(k, n, _THREADS) for k in range(_THREADS)]
+    out = np.empty(n, np.float32)
+    results = _pool().map(lambda ids: _march(ground, rays.take(ids), t0[ids], t1[ids]), parts)
+    for ids, r in zip(parts, results):
+        out[ids] = r
+    return out
+
+
+@functools.lru_cache(maxsize=1)
+def _pool() -> concurrent.futures.ThreadPoolExecutor:
+    return concurrent.futures.ThreadPoolExecutor(max_workers=_THREADS, thread_name_prefix="marvo-raycast")
+
+
 def _refine(ground: _Ground, rays: _Rays, lo, hi, flo, fhi) -> np.ndarray:
-    """Illinois regula falsi on brackets with flo > 0 >= fhi."""
-    kept_hi = np.zeros(len(lo), bool)
+    """Illinois regula falsi on brackets with flo > 0 >= fhi, until the ray point is within
+    _TOLERANCE_M of the ground (converged rays drop out, so late iterations are cheap)."""
+    result = hi.copy()
+    live = np.arange(len(lo))
     kept_lo = np.zeros(len(lo), bool)
-    tm = hi
-    for _ in range(_REFINE_ITERATIONS):
-        denom = flo - fhi
-        np.maximum(denom, 1e-12, out=denom)
+    kept_hi = np.zeros(len(lo), bool)
+    for _ in range(_MAX_REFINE_ITERATIONS):
+        denom = np.maximum(flo - fhi, 1e-12)
         tm = hi + fhi * (hi - lo) / denom
         fm = rays.gap(ground, tm)
+        result[live] = tm
         below = fm <= 0
         # Illinois: when the same end is kept twice, halve its function value so the bracket shrinks
         flo[below & kept_lo] *= 0.5
@@ -165,7 +192,14 @@ def _refine(ground: _Ground, rays: _Rays, lo, hi, flo, fhi) -> np.ndarray:
         above = ~below
         lo[above] = tm[above]; flo[above] = fm[above]
         kept_lo, kept_hi = below, above
-    return tm.astype(np.float32)
+        open_ = np.abs(fm) > _TOLERANCE_M
+        if not open_.any():
+            break
+        if not open_.all():
+            live, rays = live[open_], rays.take(open_)
+            lo, hi, flo, fhi = lo[open_], hi[open_], flo[open_], fhi[open_]
+            kept_lo, kept_hi = kept_lo[open_], kept_hi[open_]
+    return result
 
 
 def _slab(oz: float, dz: np.ndarray, norm: np.ndarray, hmin: float, hmax: float, max_range: float):
@@ -244,13 +278,14 @@ def cast_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, heig
     xn, yn, norm = _camera_grid(*intr, 1)
     d = _world_rays(R, xn[seen], yn[seen])
     t0, t1 = _slab(origin[2], d[:, 2], norm[seen], window.hmin, window.hmax, max_range)
-    # ground between coarse rays (about b pixels apart) can rise above their hits by at most
-    # lipschitz * lateral spacing; start that far (in z-depth) plus 2 cm in front of the nearest one
+    # start in front of the nearest coarse hit by what ground at 45 degrees could rise over the spacing
+    # of coarse rays (b pixels), plus 2 cm: features that steep and narrower than b pixels are the only
+    # ones this can miss (objects here are wider: beams >= 10 cm, links >= 14 cm)
     lateral = 2.0 * b * start[seen] / min(K[0, 0], K[1, 1])
-    t_begin = np.maximum(t0, start[seen] - 0.02 - window.lipschitz * lateral / np.maximum(-d[:, 2], 0.2))
+    t_begin = np.maximum(t0, start[seen] - 0.02 - lateral / np.maximum(-d[:, 2], 0.2))
     todo = t_begin < t1
     seen, d, t_begin, t1 = seen[todo], d[todo], t_begin[todo], t1[todo]
-    t_hit = _march(ground, _Rays(origin, d), t_begin, t1)
+    t_hit = _march_parallel(ground, _Rays(origin, d), t_begin, t1)
     ok = np.isfinite(t_hit)
     hit, t_hit, d = seen[ok], t_hit[ok], d[ok]
     depth = np.full(width * height, np.nan, np.float32)

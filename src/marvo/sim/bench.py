@@ -1,0 +1,122 @@
+"""``marvo bench synth``: rendering speed of the dive simulator, written to BENCHMARKS.md (## Simulator).
+
+Frames are rendered along a survey trajectory, one after another as a dive does (so the ground tiles
+are baked once and then reused), after one warm-up frame. Reports wall-clock frames/s, CPU seconds per
+frame (robust to other jobs on a shared machine), the geometry-only share, and peak RSS.
+"""
+from __future__ import annotations
+
+import json as jsonlib
+import os
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from marvo.io.atomic import atomic_write_text
+from marvo.sim.camera import CameraRig
+from marvo.sim.dive import body_to_world, single_torch_thread, synth_dive
+from marvo.sim.render import cast_view, render_view
+from marvo.sim.scene import Seafloor
+from marvo.sim.trajectory import make_trajectory
+
+SECTION = "## Simulator"
+
+
+def measure_render(width: int, height: int, frames: int, camera: str = "down", seed: int = 0) -> dict:
+    """Render ``frames`` consecutive 10 Hz frames of a survey at ``width x height``; timings per frame."""
+    from marvo.physics.water import sample_water
+
+    scene = Seafloor(seed)
+    traj = make_trajectory("survey", scene, 10.0 + frames / 10.0, seed, camera)
+    rig = CameraRig(camera, width, height, 10.0)
+    water = sample_water(np.random.default_rng(seed), "3C")
+    noise = np.random.default_rng(seed + 1)
+    poses = body_to_world(traj.state(5.0 + np.arange(frames + 1) / 10.0)) @ rig.T_BS
+    render_view(scene, poses[0], rig.K, width, height, water, rng=noise)  # warm-up: bakes the ground
+    wall, cpu = time.perf_counter(), time.process_time()
+    for T in poses[1:]:
+        render_view(scene, T, rig.K, width, height, water, rng=noise)
+    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    geo = time.perf_counter()
+    for T in poses[1:]:
+        cast_view(scene, T, rig.K, width, height)
+    geo = time.perf_counter() - geo
+    return {"resolution": f"{width}x{height}", "camera": camera, "frames": frames, "fps": frames / wall,
+            "ms_per_frame": 1e3 * wall / frames, "cpu_ms_per_frame": 1e3 * cpu / frames,
+            "geometry_ms_per_frame": 1e3 * geo / frames}
+
+
+def measure_dive(seconds: float, resolution: tuple[int, int]) -> dict:
+    """Write a whole dive (render + PNG + water npz + sensors) into a temporary folder."""
+    with tempfile.TemporaryDirectory() as tmp:
+        wall = time.perf_counter()
+        synth_dive(Path(tmp) / "dive", seconds=seconds, seed=0, resolution=resolution, progress=False)
+        wall = time.perf_counter() - wall
+    frames = int(seconds * 10) + 1
+    return {"resolution": f"{resolution[0]}x{resolution[1]}", "seconds": seconds, "frames": frames,
+            "wall_s": wall, "fps": frames / wall}
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def render_section(results: dict, command: str) -> str:
+    """The BENCHMARKS.md section text for ``results``."""
+    lines = [SECTION, "",
+             f"Dive simulator speed, measured {results['when']} with load average {results['load']:.1f} on the "
+             f"{os.cpu_count()} shared cores (other engineers' jobs; an idle machine is faster). "
+             "RGB + depth + water fields per frame, numpy ray casting (coarse-to-fine) and the physics "
+             "room's water model on one torch thread:", "", "```", command, "```", "",
+             "| resolution | camera | frames | frames/s (wall) | ms/frame (wall) | CPU ms/frame | geometry ms/frame |",
+             "|---|---|---|---|---|---|---|"]
+    for r in results["render"]:
+        lines.append(f"| {r['resolution']} | {r['camera']} | {r['frames']} | {r['fps']:.2f} | {r['ms_per_frame']:.0f} | "
+                     f"{r['cpu_ms_per_frame']:.0f} | {r['geometry_ms_per_frame']:.0f} |")
+    if results.get("dive"):
+        d = results["dive"]
+        lines += ["", f"Whole dive written to disk (`synth_dive`, {d['resolution']}, {d['seconds']:.0f} s, "
+                      f"{d['frames']} frames incl. PNG and water npz): {d['wall_s']:.1f} s wall, {d['fps']:.2f} frames/s."]
+    lines += ["", f"Peak RSS of the benchmark process: {results['peak_rss_mb']:.0f} MB.", ""]
+    return "\n".join(lines)
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with the ``## Simulator`` section replaced by ``section`` (appended when absent)."""
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, l in enumerate(lines) if l.strip() == SECTION), None)
+    if start is None:
+        return text.rstrip("\n") + "\n\n" + section
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    return "".join(lines[:start]) + section + ("\n" if end < len(lines) else "") + "".join(lines[end:])
+
+
+def bench_synth(quick: bool = False, json: str | None = None, no_write: bool = False,
+                benchmarks_path: str | os.PathLike = "BENCHMARKS.md",
+                sizes: tuple[tuple[int, int], ...] = ((640, 480), (320, 240))) -> int:
+    """Measure and report; ``quick`` renders 5 frames per size and skips the whole-dive run."""
+    frames = 5 if quick else 30
+    with single_torch_thread():
+        render = [measure_render(w, h, frames) for w, h in sizes]
+        if not quick:
+            render.append(measure_render(*sizes[0], frames, camera="forward"))
+    results = {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load": os.getloadavg()[0],
+               "render": render, "dive": None if quick else measure_dive(6.0, sizes[0])}
+    results["peak_rss_mb"] = peak_rss_mb()
+    for r in render:
+        print(f"{r['resolution']} {r['camera']}: {r['fps']:.2f} frames/s ({r['ms_per_frame']:.0f} ms wall, "
+              f"{r['cpu_ms_per_frame']:.0f} ms CPU, geometry {r['geometry_ms_per_frame']:.0f} ms)")
+    if results["dive"]:
+        print(f"whole dive {results['dive']['resolution']}: {results['dive']['fps']:.2f} frames/s")
+    print(f"peak RSS {results['peak_rss_mb']:.0f} MB, load average {results['load']:.1f}")
+    if json:
+        atomic_write_text(json, jsonlib.dumps(results, indent=2))
+    if not no_write:
+        path = Path(benchmarks_path)
+        text = path.read_text() if path.is_file() else "# Benchmarks\n"
+        command = "nice -n 10 .venv/bin/marvo bench synth" + (" --quick" if quick else "")
+        atomic_write_text(path, replace_section(text, render_section(results, command)))
+    return 0
