@@ -82,6 +82,38 @@ def run_bench(quick: bool) -> list[dict]:
     return rows
 
 
+def agent_scores(agent, episodes: int = 20, steps: int = 30, beta: float = 0.5, seed: int = 123) -> dict:
+    """Mean fraction of OC_log removed in ``steps`` steps on held-out generated graphs (the training
+    distribution, other seeds): the policy (deterministic), uniform random actions, and a fixed rule
+    (worst edge, half retraction), all from the same graphs."""
+    from marvo.pgo.env import PoseGraphEnv
+    from marvo.pgo.generate import random_training_graph
+
+    rng = np.random.default_rng(seed)
+    graphs = [random_training_graph(rng) for _ in range(episodes)]
+    act_rng = np.random.default_rng(seed + 1)
+    rules = {"policy": None, "random": lambda: act_rng.uniform(-1, 1, 4),
+             "worst edge, half step": lambda: np.array([-1.0, 0.0, 0.0, 0.0])}
+    out = {}
+    for name, rule in rules.items():
+        removed = []
+        for g in graphs:
+            env = PoseGraphEnv(g, beta=beta, max_steps=steps)
+            obs, _ = env.reset(seed=0)
+            hidden = None
+            for _ in range(steps):
+                if rule is None:
+                    action, hidden = agent.act(obs, hidden, deterministic=True)
+                else:
+                    action = rule()
+                obs, _, terminated, truncated, _ = env.step(action)
+                if terminated or truncated:
+                    break
+            removed.append(1.0 - env.oc / env.oc_start)
+        out[name] = float(np.mean(removed))
+    return out
+
+
 def check_targets(rows: list[dict]) -> list[str]:
     """The issue's targets, one line each, judged from the rows."""
     lines = []
@@ -107,7 +139,7 @@ def check_targets(rows: list[dict]) -> list[str]:
     return lines
 
 
-def render_section(rows: list[dict], quick: bool) -> str:
+def render_section(rows: list[dict], quick: bool, scores: dict | None = None) -> str:
     cmd = "marvo bench pgo" + (" --quick" if quick else "")
     methods = list(dict.fromkeys(r["method"] for r in rows))
     graphs = list(dict.fromkeys(r["graph"] for r in rows))
@@ -128,6 +160,10 @@ def render_section(rows: list[dict], quick: bool) -> str:
             r = cell.get((g, m))
             vals.append("-" if r is None else ("failed" if r["F"] is None else f"{r['F']:.6g} ({r['seconds']:.1f}s)"))
         out.append(f"| {g} | {first['poses']} | {first['edges']} | " + " | ".join(vals) + " |")
+    if scores:
+        out += ["", "The agent alone, 30 steps on 20 held-out generated graphs (beta = 0.5): mean fraction of "
+                "OC_log removed (1 = all of it, negative = made worse):", "",
+                "| actions | OC_log removed |", "|---|---|"] + [f"| {k} | {v:.3f} |" for k, v in scores.items()]
     out += ["", "Targets (computed from the rows above):", ""] + check_targets(rows)
     failures = [f"- {r['graph']} {r['method']}: {r['error']}" for r in rows if r["error"]]
     if failures:
@@ -151,8 +187,10 @@ def write_section(path: Path, section: str) -> None:
 def bench_pgo(quick: bool = False, json: str | None = None, no_write: bool = False) -> int:
     """CLI handler of ``marvo bench pgo``."""
     torch.set_num_threads(1)
+    from marvo.pgo.policy import load_policy
+
     rows = run_bench(quick)
-    section = render_section(rows, quick)
+    section = render_section(rows, quick, agent_scores(load_policy()[0]))
     print(section)
     if json:
         atomic_write_text(json, json_lib.dumps(rows, indent=2))

@@ -7,9 +7,10 @@ Methods (F is g2o's chi2 = 2 x GTSAM error):
   by linear least squares, then LM.
 - ``rl+lm``: the shipped agent refines the rotations of the initial guess (MARVO, Sec. 6), translations
   by linear least squares, then LM.
-- ``default``: LM from the guess, LAGO+LM and RL+LM; then Shonan averaging started from the rotations of
-  the best of them (so its staircase starts next to a good solution and certifies it quickly, or
-  escapes it), then LM; the lowest F wins. It can never end above LM from the guess.
+- ``default``: LM from the guess, LAGO+LM and RL+LM (``DEFAULT_RL_STEPS`` agent steps); then Shonan
+  averaging started from the rotations of the best of them (so its staircase starts next to a good
+  solution and certifies it quickly, or escapes it), then LM; the lowest F wins. It can never end above
+  LM from the guess.
 SE(3) graphs: project to SE(2) (lift.py), run the planar method, lift back with each pose's roll, pitch
 and z, then LM on SE(3); ``lm``/``gn`` run on SE(3) directly, and ``default`` also keeps LM on SE(3)
 from the file's guess as a candidate.
@@ -28,6 +29,7 @@ from marvo.pgo import solvers
 from marvo.pgo.lift import lift_to_se3, project_to_se2
 
 METHODS = ("gn", "lm", "lago+lm", "shonan+lm", "rl+lm", "default")
+DEFAULT_RL_STEPS = 200
 
 
 @dataclass
@@ -71,8 +73,10 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
     elif method == "rl+lm":
         poses = _rl_then_lm(graph, rl_options)
     else:
+        # a short rollout: the agent's gains come early, and the default must stay cheaper than Shonan
+        rl_short = {"steps": DEFAULT_RL_STEPS, **(rl_options or {})}
         tried = {"lm": solvers.lm_2d(graph), "lago+lm": solvers.lm_2d(graph, solvers.lago_2d(graph)),
-                 "rl+lm": _rl_then_lm(graph, rl_options)}
+                 "rl+lm": _rl_then_lm(graph, rl_short)}
         candidates = {k: cost(p) for k, p in tried.items()}
         best = min(candidates, key=candidates.get)
         try:

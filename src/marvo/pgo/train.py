@@ -23,8 +23,11 @@ from marvo.pgo.env import PoseGraphEnv
 from marvo.pgo.replay import Episode, SequenceReplayBuffer
 from marvo.pgo.sac import RecurrentSAC
 
-TRAIN_CONF = {"steps": 15000, "episode_steps": 30, "mode": "select", "batch_size": 8, "seq_len": 8,
-              "warmup_steps": 500, "update_every": 2, "checkpoint_every": 1000, "agent": {}}
+# reward_scale: the environment's rewards (fractions of the starting OC_log, ~0.01 a step) are scaled for
+# the learner only; unscaled, SAC's entropy bonus (alpha * H ~ 0.5 a step) drowns them and the agent
+# learns to be random
+TRAIN_CONF = {"steps": 8000, "episode_steps": 30, "mode": "select", "batch_size": 8, "seq_len": 8,
+              "warmup_steps": 500, "update_every": 2, "checkpoint_every": 500, "reward_scale": 50.0, "agent": {}}
 
 
 def _save_torch(path: Path, obj) -> None:
@@ -95,7 +98,8 @@ def train(out: str | Path, steps: int | None = None, beta: float = 0.5, resume: 
     while step < conf["steps"]:
         agent.eval()
         episode = run_episode(env, agent, rng, random_actions=step < warmup_until)
-        buffer.add(episode)
+        buffer.add(Episode(episode.nodes, episode.edge_links, episode.edge_features, episode.actions,
+                           episode.rewards * conf["reward_scale"], episode.terminated))
         agent.train()
         for _ in range(episode.length // conf["update_every"]):
             # a few episodes first, so the first batches are not one episode repeated
