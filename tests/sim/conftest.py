@@ -8,7 +8,7 @@ import torch
 torch.set_num_threads(1)
 
 #: small enough to render in a few seconds on a loaded CPU, long enough to move several frames
-DIVE_ARGS = dict(seconds=2.0, seed=3, water="IB", trajectory="loop", resolution=(96, 72), rate=5.0, camera="down")
+DIVE_ARGS = dict(seconds=3.0, seed=3, water="IB", trajectory="loop", resolution=(96, 72), rate=5.0, camera="down")
 
 
 @pytest.fixture(scope="session")

@@ -1,0 +1,104 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+
+from marvo.errors import MarvoError
+from marvo.io.sequence import Sequence
+from marvo.io.rotations import poses_to_matrices
+from marvo.sim.dive import synth_dive
+
+from conftest import DIVE_ARGS
+
+
+def test_dive_layout_and_rates(small_dive):
+    mav0 = small_dive / "mav0"
+    for sensor in ("cam0", "depth0", "water0", "imu0", "pressure0", "state_groundtruth_estimate0"):
+        assert (mav0 / sensor / "data.csv").is_file(), sensor
+    with Sequence.open(small_dive) as s:
+        assert len(s) == int(DIVE_ARGS["seconds"] * DIVE_ARGS["rate"]) + 1
+        assert s.cam0.resolution == DIVE_ARGS["resolution"]
+        assert not np.allclose(s.cam0.T_BS, np.eye(4))
+        assert np.all(np.diff(s.imu_t_ns) == 5_000_000)  # 200 Hz
+        assert np.all(np.diff(s.pressure_t_ns) == 50_000_000)  # 20 Hz
+        assert np.array_equal(s.groundtruth_t_ns, s.imu_t_ns)
+        water = s.water(0)
+        assert water["beta"].shape == (72, 96, 3) and water["range"].shape == (72, 96)
+    cam = yaml.safe_load((mav0 / "cam0" / "sensor.yaml").read_text().split("\n", 1)[1])
+    assert {"intrinsics", "resolution", "rate_hz", "T_BS"} <= set(cam) and len(cam["T_BS"]["data"]) == 16
+
+
+def test_depth_poses_and_intrinsics_agree(small_dive):
+    """Back-project frame 0's depth with its GT pose, project into a later frame, compare depths."""
+    with Sequence.open(small_dive) as s:
+        K, T_BS = s.cam0.K, s.cam0.T_BS
+        gt_index = {int(t): k for k, t in enumerate(s.groundtruth_t_ns)}
+        poses = []
+        last = len(s) - 1
+        for i in (0, last):
+            g = s.groundtruth[gt_index[int(s.timestamps_ns[i])]]
+            poses.append(poses_to_matrices(g[None, 1:4], g[None, 4:8])[0] @ T_BS)
+        d0, d1 = s.depth(0), s.depth(last)
+    h, w = d0.shape
+    v, u = np.nonzero(d0 > 0)
+    z = d0[v, u]
+    world = np.stack([(u - K[0, 2]) / K[0, 0] * z, (v - K[1, 2]) / K[1, 1] * z, z], 1) @ poses[0][:3, :3].T + poses[0][:3, 3]
+    cam1 = (world - poses[1][:3, 3]) @ poses[1][:3, :3]
+    u1 = np.round(K[0, 0] * cam1[:, 0] / cam1[:, 2] + K[0, 2]).astype(int)
+    v1 = np.round(K[1, 1] * cam1[:, 1] / cam1[:, 2] + K[1, 2]).astype(int)
+    inside = (u1 >= 0) & (u1 < w) & (v1 >= 0) & (v1 < h)
+    assert inside.mean() > 0.3
+    err = np.abs(d1[v1[inside], u1[inside]] - cam1[inside, 2])
+    assert np.median(err) < 0.01 and np.mean(err < 0.05) > 0.9
+    # the camera really moved (hover for 1 s, then the speed ramp)
+    assert np.linalg.norm(poses[1][:3, 3] - poses[0][:3, 3]) > 0.1
+
+
+def test_pressure_converts_back_to_ground_truth_depth(small_dive):
+    record = yaml.safe_load((small_dive / "dive.yaml").read_text())
+    with Sequence.open(small_dive) as s:
+        depth = s.depth_from_pressure()
+        gt = s.groundtruth
+        lever = np.array(s.pressure_params["T_BS"])[:3, 3]
+        params = s.pressure_params
+        k = np.searchsorted(s.groundtruth_t_ns, s.pressure_t_ns)
+        R = poses_to_matrices(gt[k, 1:4], gt[k, 4:8])[:, :3, :3]
+        sensor_depth = -(gt[k, 3] + (R @ lever)[:, 2])
+    rho_g = params["water_density_kg_m3"] * params["gravity_m_s2"]
+    err = depth[:, 1] - sensor_depth
+    assert err.mean() == pytest.approx(record["truth"]["pressure_offset_pa"] / rho_g, abs=0.02)
+    assert err.std() < 3 * params["noise_pa"] / rho_g
+
+
+def test_same_seed_same_bytes(small_dive, tmp_path):
+    again = tmp_path / "again"
+    synth_dive(again, progress=False, **DIVE_ARGS)
+    files = sorted(p.relative_to(small_dive) for p in small_dive.rglob("*") if p.is_file())
+    assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
+    for rel in files:
+        if rel.suffix == ".npz":  # zip headers carry a timestamp: compare the arrays
+            a, b = np.load(small_dive / rel), np.load(again / rel)
+            assert all(np.array_equal(a[k], b[k]) for k in a.files), rel
+        else:
+            assert (small_dive / rel).read_bytes() == (again / rel).read_bytes(), rel
+
+
+@pytest.mark.parametrize("bad, message", [
+    (dict(water="XX"), "XX"), (dict(resolution=(4, 4)), "resolution"), (dict(resolution="big"), "resolution"),
+    (dict(camera="sideways"), "camera"), (dict(trajectory="zigzag"), "zigzag"), (dict(rate=0.0), "rate"),
+])
+def test_bad_arguments_raise_one_line_errors(tmp_path, bad, message):
+    args = dict(DIVE_ARGS, seconds=0.5)
+    args.update(bad)
+    with pytest.raises(MarvoError, match=message) as e:
+        synth_dive(tmp_path / "bad", progress=False, **args)
+    assert "\n" not in str(e.value)
+
+
+def test_cli_reports_bad_water_in_one_line(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "marvo.cli", "synth", "dive", str(tmp_path / "x"), "--water", "ZZ",
+                        "--seconds", "0.5", "--resolution", "32x24"], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "ZZ" in r.stderr
