@@ -30,6 +30,8 @@ def test_all_ten_types_match_minus_log_transmittance():
     for name, nrer in NRER.items():
         np.testing.assert_allclose(JERLOV_TYPES[name], -np.log(nrer), atol=1.5e-3)
         assert water_group(name) in {"clear", "coastal", "turbid"}
+    with pytest.raises(ValueError):
+        JERLOV_TYPES["I"][0] = 1.0  # read-only: the table is shared by every draw
     assert [water_group(t) for t in ("I", "III", "1C", "5C", "7C", "9C")] == \
         ["clear", "clear", "coastal", "coastal", "turbid", "turbid"]
 

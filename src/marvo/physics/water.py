@@ -35,6 +35,9 @@ JERLOV_TYPES: dict[str, np.ndarray] = {
     "9C": np.array([0.598, 0.777, 1.238]),
 }
 
+for _beta in JERLOV_TYPES.values():
+    _beta.setflags(write=False)  # a shared table: a caller's in-place edit would change every later draw
+
 _GROUPS = {"I": "clear", "IA": "clear", "IB": "clear", "II": "clear", "III": "clear",
            "1C": "coastal", "3C": "coastal", "5C": "coastal", "7C": "turbid", "9C": "turbid"}
 
