@@ -7,8 +7,9 @@ accepts numpy arrays in image layout (``J (H, W, 3)``, range ``(H, W)``, coeffic
 zero-copy views (the formulas are elementwise, so they broadcast in either layout).
 
 Optical depth ``beta * z`` is clamped at ``MAX_OPTICAL_DEPTH`` inside the inversion, so ``exp(beta z)``
-never exceeds ``exp(5) ~ 148``: beyond that the direct signal is below a third of an 8-bit code value and
-cannot be recovered anyway, and an unclamped inverse overflows at long range.
+never exceeds ``exp(5) ~ 148``: beyond that even a white object's direct signal (< 0.0067) is below the
+shot noise of a mid-level haze (std 0.009 at 0.3, see ``sensor``) and cannot be recovered anyway, and an
+unclamped inverse overflows at long range.
 """
 from __future__ import annotations
 
