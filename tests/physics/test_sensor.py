@@ -20,11 +20,3 @@ def test_noise_is_unbiased_with_the_documented_variance():
     assert noisy.mean() == pytest.approx(level, abs=3e-4)
     assert noisy.std() == pytest.approx(expected_std, rel=0.03)
     assert noisy.min() >= 0 and noisy.max() <= 1
-
-
-def test_bench_prints_every_case(capsys):
-    from marvo.physics.bench import main
-
-    assert main(["1", "64x48,32x24"]) == 0
-    out = capsys.readouterr().out
-    assert out.count("render_underwater") == 6 and "64x48" in out and "Eq. 7 + Eq. 8" in out

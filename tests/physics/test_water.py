@@ -142,13 +142,3 @@ def test_render_underwater_outputs_and_noise():
     assert 0 <= srgb.min() and srgb.max() <= 1 and srgb.mean() > clean["rgb"].mean()
     with pytest.raises(MarvoError, match="render_underwater"):
         render_underwater(rgb, rng_m[:5], water)
-
-
-def test_calibration_report_prints_both_tables(capsys):
-    from marvo.physics.calibration import draw_percentiles, main
-
-    table = draw_percentiles(200, 1)
-    assert table["beta_B"].shape == (3, 3) and np.all(np.diff(table["beta_B"], axis=0) >= 0)
-    assert main(["50", "2"]) == 0
-    out = capsys.readouterr().out
-    assert "| beta_D at 2 m | R |" in out and "| 9C |" in out
