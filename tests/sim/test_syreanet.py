@@ -140,3 +140,22 @@ def test_bad_inputs_get_one_line_errors_naming_the_file(tmp_path, capsys):
     (tmp_path / "tum_bad" / "depth.txt").write_text("100.0\n")
     _fails([tmp_path / "tum_bad", tmp_path / "o", "--intrinsics", "4,4,3.5,2.5"], capsys, "depth.txt:1", "timestamp filename")
     assert not (tmp_path / "o" / "rgb").exists() or not any((tmp_path / "o" / "rgb").iterdir())
+
+
+def test_holes_take_the_nearest_measured_value():
+    from marvo.sim.syreanet import fill_from_nearest
+
+    values = np.array([[1.0, 0.0, 0.0, 4.0], [0.0, 0.0, 0.0, 0.0], [7.0, 0.0, 0.0, 0.0]])
+    filled = fill_from_nearest(values, values > 0)
+    assert filled[0, 1] == 1.0 and filled[0, 2] == 4.0 and filled[2, 1] == 7.0 and filled[1, 3] == 4.0
+    np.testing.assert_array_equal(filled[values > 0], values[values > 0])
+
+
+def test_tum_association_is_one_to_one(tmp_path):
+    from marvo.sim.syreanet import associate_tum
+
+    (tmp_path / "rgb.txt").write_text("1.000 rgb/a.png\n1.005 rgb/b.png\n2.000 rgb/c.png\n")
+    (tmp_path / "depth.txt").write_text("1.004 depth/x.png\n2.019 depth/y.png\n2.5 depth/z.png\n")
+    pairs = associate_tum(tmp_path)
+    # b is closer to x than a is; c pairs with y (19 ms); z has no RGB within 20 ms
+    assert [(p.stem, p.depth.name) for p in pairs] == [("b", "x.png"), ("c", "y.png")]
