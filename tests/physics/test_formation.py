@@ -69,6 +69,14 @@ def test_gradients_reach_beta_B_inf_and_z_through_gamma(device):
         assert t.grad is not None and t.grad.abs().sum() > 0
 
 
+def test_revised_model_is_differentiable_in_every_input(device):
+    J, z, beta_D, B_inf = _scene(b=1, h=2, w=2, device=device)
+    beta_B = 0.5 * beta_D.detach().clone()
+    W = torch.tensor([0.9, 1.0, 1.1], dtype=torch.float64, device=device).view(1, 3, 1, 1)
+    inputs = tuple(t.clone().requires_grad_(True) for t in (J, z, beta_D, beta_B, B_inf, W))
+    assert torch.autograd.gradcheck(revised_formation, inputs, eps=1e-6, atol=1e-5)
+
+
 def test_gamma_equals_eq8_by_hand(device):
     I = torch.tensor([0.2, 0.4, 0.0], dtype=torch.float64, device=device).view(1, 3, 1, 1)
     J_hat = torch.tensor([0.3, 0.2, 0.5], dtype=torch.float64, device=device).view(1, 3, 1, 1)
