@@ -4,6 +4,9 @@ RGB-D frames through the physics; matches per pair, inlier ratio, time per pair,
 Protocol (LoFTR's): relative pose from the matches by essential matrix + RANSAC (0.5 px threshold),
 error = max(angular rotation error, angular translation error), a failed estimate counts as infinite,
 AUC at 5/10/20 degrees. Held-out pairs use seeds from ``HELD_OUT_SEED`` on, which training refuses.
+Generated pairs come from the dive simulator (3D relief), not from the planar training source: a
+planar scene makes the essential matrix ambiguous (two poses explain the matches), so its pose
+errors would measure the ambiguity rather than the matcher.
 Results go to ``--json`` and to the ``## Matching`` section of BENCHMARKS.md (unless ``--no-write``).
 """
 from __future__ import annotations
@@ -32,7 +35,8 @@ def _uint8(img: np.ndarray) -> np.ndarray:
 
 
 def held_out_pairs(split: str, n: int):
-    """Yield ``n`` held-out pairs of ``split`` (``sim-<group>``, ``planar-<group>`` or ``rgbd-real``)."""
+    """Yield ``n`` held-out pairs of ``split`` (``sim-<group>`` or ``rgbd-real``; ``planar-<group>`` for
+    correspondence checks only, see the module docstring)."""
     from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
     from marvo.matching.sim_pairs import SimPairSource
     from marvo.matching.train import HELD_OUT_SEED
@@ -105,8 +109,8 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
     import torch
 
-    per_split = 2 if quick else 8
-    splits = splits or [f"{k}-{g}" for k in ("sim", "planar") for g in GROUPS] + ["rgbd-real"]
+    per_split = 2 if quick else 6
+    splits = splits or [f"sim-{g}" for g in GROUPS] + ["rgbd-real"]
     loaded, missing = load_matchers(matchers)
     rows: dict[str, dict[str, list]] = {m: {} for m in loaded}
     timing_pairs = []

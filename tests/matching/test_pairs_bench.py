@@ -1,0 +1,86 @@
+"""Pair sources on real RGB-D frames (tests/data/rgbd/kinect) and the benchmark's metrics and section."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from marvo.errors import MarvoError
+from marvo.eval.bench_matching import SECTION, evaluate_pair, markdown_section, replace_section
+from marvo.matching import get_matcher
+from marvo.matching.pairs import RGBDPairSource
+from marvo.matching.supervision import warp_points
+
+KINECT = Path(__file__).resolve().parents[1] / "data" / "rgbd" / "kinect"
+
+
+@pytest.fixture(scope="module")
+def kinect_pair():
+    return RGBDPairSource(KINECT, (160, 120), seed=0).pair(0, 1, water_type="II")
+
+
+def test_rgbd_pair_geometry_aligns_the_real_images(kinect_pair):
+    p = kinect_pair
+    H, W = p["depth0"].shape
+    ys, xs = np.mgrid[0:H, 0:W]
+    pts = torch.from_numpy(np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32))[None]
+    t = lambda a: torch.from_numpy(np.asarray(a, np.float32))[None]  # noqa: E731
+    valid, warped = warp_points(pts, t(p["depth0"]), t(p["depth1"]), t(p["T_0to1"]), t(p["K"]), t(p["K"]))
+    valid, warped = valid[0].numpy(), warped[0].numpy()
+    assert valid.mean() > 0.1  # the two real frames overlap (the camera turns by 25 degrees between them)
+    # sampling image 1 where the ground truth says the pixels went reproduces image 0 far better than
+    # sampling it at the same pixels: the real poses, depth and intrinsics are consistent
+    g0 = p["image0"].mean(-1).ravel()[valid]
+    g1 = p["image1"].mean(-1)
+    wx, wy = np.round(warped[valid]).astype(int).T
+    same = np.abs(g0 - g1.ravel()[valid]).mean()
+    moved = np.abs(g0 - g1[wy, wx]).mean()
+    assert moved < 0.7 * same
+    assert p["B_inf"].shape == (3,) and p["beta0"].shape == (H, W, 3) and p["water"] == "II"
+
+
+def test_rgbd_source_errors(tmp_path):
+    with pytest.raises(MarvoError, match="no such folder"):
+        RGBDPairSource(tmp_path / "none")
+    (tmp_path / "color").mkdir()
+    (tmp_path / "depth").mkdir()
+    with pytest.raises(MarvoError):
+        RGBDPairSource(tmp_path)
+
+
+class _TruthMatcher:
+    """Returns ground-truth correspondences of ``pair`` (a stand-in with a known answer)."""
+
+    def __init__(self, pair):
+        H, W = pair["depth0"].shape
+        ys, xs = np.mgrid[0:H:4, 0:W:4]
+        pts = torch.from_numpy(np.stack([xs.ravel(), ys.ravel()], 1).astype(np.float32))[None]
+        t = lambda a: torch.from_numpy(np.asarray(a, np.float32))[None]  # noqa: E731
+        valid, warped = warp_points(pts, t(pair["depth0"]), t(pair["depth1"]), t(pair["T_0to1"]), t(pair["K"]), t(pair["K"]))
+        self.k0, self.k1 = pts[0][valid[0]].numpy(), warped[0][valid[0]].numpy()
+
+    def match(self, a, b):
+        return {"keypoints0": self.k0, "keypoints1": self.k1, "confidence": np.ones(len(self.k0), np.float32)}
+
+
+def test_true_matches_give_the_true_pose_and_shuffled_ones_fail(kinect_pair):
+    truth = _TruthMatcher(kinect_pair)
+    r = evaluate_pair(truth, kinect_pair)
+    assert r["matches"] > 100 and r["inlier_ratio"] > 0.8
+    assert r["error"] < 1.0  # degrees: the benchmark's pose convention agrees with the pairs'
+    rng = np.random.default_rng(0)
+    truth.k1 = truth.k1[rng.permutation(len(truth.k1))]
+    assert evaluate_pair(truth, kinect_pair)["error"] > 5.0
+
+
+def test_benchmark_section_replaces_only_its_own():
+    results = {"when": "now", "quick": True, "torch_threads": 1, "missing": {"xfeat": "not installed"},
+               "matchers": {"orb": {"parameters": 0, "seconds_320x240": 0.01, "seconds_640x480": 0.03,
+                                    "splits": {"planar-clear": {"pairs": 2, "auc": [10.0, 20.0, 30.0],
+                                                                "matches": 100.0, "inlier_ratio": 0.5}}}}}
+    section = markdown_section(results, "marvo bench matching --quick")
+    assert section.startswith(SECTION) and "10.0/20.0/30.0" in section and "xfeat" in section
+    text = "# Benchmarks\n\n## Physics\nphys\n\n## Matching\nold\n\n## VO\nvo\n"
+    new = replace_section(text, section)
+    assert "old" not in new and "## Physics\nphys" in new and new.endswith("## VO\nvo\n")
+    assert replace_section("# Benchmarks\n", section).count(SECTION) == 1
