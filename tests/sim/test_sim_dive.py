@@ -1,6 +1,3 @@
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 import yaml
@@ -97,8 +94,10 @@ def test_bad_arguments_raise_one_line_errors(tmp_path, bad, message):
     assert "\n" not in str(e.value)
 
 
-def test_cli_reports_bad_water_in_one_line(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "marvo.cli", "synth", "dive", str(tmp_path / "x"), "--water", "ZZ",
-                        "--seconds", "0.5", "--resolution", "32x24"], capture_output=True, text=True)
-    assert r.returncode == 2
-    assert r.stderr.strip().count("\n") == 0 and "ZZ" in r.stderr
+def test_cli_reports_bad_water_in_one_line(tmp_path, capsys):
+    from marvo.cli import main
+
+    rc = main(["synth", "dive", str(tmp_path / "x"), "--water", "ZZ", "--seconds", "0.5", "--resolution", "32x24"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.strip().count("\n") == 0 and "ZZ" in err and err.startswith("marvo: error:")

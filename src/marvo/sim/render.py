@@ -23,7 +23,7 @@ import numpy as np
 
 from marvo.errors import MarvoError
 from marvo.sim.scene import GroundWindow, Seafloor
-from marvo.sim.texture import detail_multiplier
+from marvo.sim.texture import detail_multiplier, remap_points
 
 #: rays are cut at this range (metres); beyond it, water leaves only veiling light anyway
 MAX_RANGE_M = 20.0
@@ -311,17 +311,13 @@ def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float
     lambert = np.maximum((-hx * _SUN[0] - hy * _SUN[1] + _SUN[2]) * inv, 0.0) / _SUN[2]
     light = _SKY_SHARE * 0.5 * (1.0 + nz) + (1.0 - _SKY_SHARE) * lambert
 
-    w00 = ((1 - fx) * (1 - fy))[:, None]; w10 = (fx * (1 - fy))[:, None]
-    w01 = ((1 - fx) * fy)[:, None]; w11 = (fx * fy)[:, None]
-
-    g = window.albedo_f32.reshape(-1, 3)
-    albedo = g[idx] * w00 + g[idx + 1] * w10 + g[idx + nx] * w01 + g[idx + nx + 1] * w11
+    gx, gy = x * ground.inv_res, y * ground.inv_res
+    albedo = remap_points(window.albedo, gx, gy).astype(np.float32) * np.float32(1.0 / 255.0)
     # layer weights vary over metres: the nearest grid sample is enough
-    nearest = idx + (fx > 0.5) + nx * (fy > 0.5)
-    weights = window.weights_f32.reshape(-1, window.weights.shape[-1])[nearest]
+    weights = remap_points(window.weights, gx, gy, nearest=True).astype(np.float32) * np.float32(1.0 / 255.0)
     world_x = x + np.float32(window.x0)
     world_y = y + np.float32(window.y0)
-    detail = detail_multiplier(weights.astype(np.float32), world_x, world_y, footprint_m)
+    detail = detail_multiplier(weights, world_x, world_y, footprint_m)
     return np.clip(albedo * (detail * light)[:, None], 0.0, 1.0)
 
 

@@ -65,15 +65,6 @@ class GroundWindow:
     hmin: float
     hmax: float
 
-    @functools.cached_property
-    def albedo_f32(self) -> np.ndarray:
-        """Albedo in [0, 1] as float32, converted once per window (the renderer samples it per pixel)."""
-        return self.albedo.astype(np.float32) * np.float32(1.0 / 255.0)
-
-    @functools.cached_property
-    def weights_f32(self) -> np.ndarray:
-        return self.weights.astype(np.float32) * np.float32(1.0 / 255.0)
-
     def contains(self, xmin: float, xmax: float, ymin: float, ymax: float) -> bool:
         ny, nx = self.height.shape
         return (xmin >= self.x0 and ymin >= self.y0 and xmax <= self.x0 + (nx - 2) * self.resolution

@@ -46,24 +46,28 @@ def mip_level_for(footprint_m: float, period_m: float) -> int:
     return min(max(level, 0), MIP_LEVELS - 1)
 
 
+def remap_points(image: np.ndarray, u: np.ndarray, v: np.ndarray, nearest: bool = False, wrap: bool = False) -> np.ndarray:
+    """Sample ``image`` (H, W) or (H, W, C) at texel coordinates (u right, v down) of N points.
+
+    OpenCV's remap does the bilinear lookups (SIMD, 1/32-texel weights: ample for colour, which is why
+    the ray caster does its own float lookups for heights). Points are laid out as rows of 1024, since
+    remap wants images under 32767 pixels a side. Returns (N,) or (N, C) of the image's dtype.
+    """
+    n = u.size
+    rows = -(-n // 1024)
+    pad = rows * 1024 - n
+    mu = np.pad(u.astype(np.float32), (0, pad)).reshape(rows, 1024)
+    mv = np.pad(v.astype(np.float32), (0, pad)).reshape(rows, 1024)
+    out = cv2.remap(image, mu, mv, cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_WRAP if wrap else cv2.BORDER_REPLICATE)
+    return out.reshape((rows * 1024,) + image.shape[2:])[:n]
+
+
 def sample_periodic(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear lookup of a periodic single-channel image at texel coordinates (u right, v down)."""
     h, w = image.shape
-    u0 = np.floor(u)
-    v0 = np.floor(v)
-    fu = (u - u0).astype(np.float32)
-    fv = (v - v0).astype(np.float32)
-    iu = u0.astype(np.int64) % w
-    iv = v0.astype(np.int64) % h
-    iu1 = (iu + 1) % w
-    iv1 = (iv + 1) % h
-    flat = image.ravel()
-    a = flat[iv * w + iu]
-    b = flat[iv * w + iu1]
-    c = flat[iv1 * w + iu]
-    d = flat[iv1 * w + iu1]
-    top = a + (b - a) * fu
-    return top + ((c + (d - c) * fu) - top) * fv
+    # reduce modulo the period in float64 first: float32 texel coordinates far from the origin lose bits
+    return remap_points(image, np.mod(u, w), np.mod(v, h), wrap=True)
 
 
 def sample_layer(name: str, period_m: float, angle: float, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
@@ -72,9 +76,9 @@ def sample_layer(name: str, period_m: float, angle: float, x: np.ndarray, y: np.
     image = detail_pyramid(name)[level]
     texels_per_m = image.shape[0] / period_m
     c, s = np.cos(angle), np.sin(angle)
-    u = (c * x - s * y) * texels_per_m
-    v = (s * x + c * y) * texels_per_m
-    return sample_periodic(image, u, v)
+    x = x.astype(np.float64)
+    y = y.astype(np.float64)
+    return sample_periodic(image, (c * x - s * y) * texels_per_m, (s * x + c * y) * texels_per_m)
 
 
 def detail_multiplier(weights: np.ndarray, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
