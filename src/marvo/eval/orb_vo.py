@@ -19,6 +19,7 @@ from marvo.io.sequence import Sequence
 from marvo.matching import get_matcher
 from marvo.odometry.frontend import FrontendConfig, KeyframeTracker, scale_log_ratio, unit_baseline_depths
 from marvo.odometry.outputs import write_poses_tum
+from marvo.odometry.preprocess import contrast_normalise
 from marvo.odometry.sensors import camera_calibration
 
 log = logging.getLogger("marvo.eval")
@@ -44,7 +45,7 @@ def run_orb_vo(sequence_path, out_tum, progress: bool = False) -> dict:
     prev_image = None
     for i in tqdm(range(n), desc="orb-vo", unit="frame", disable=not progress):
         try:
-            image = seq.image(i)
+            image = contrast_normalise(seq.image(i))
         except (MarvoError, OSError, ValueError):
             image = None
         if i == 0 or prev_image is None or image is None:

@@ -19,6 +19,7 @@ from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
 from marvo.io.sequence import Sequence
 from marvo.odometry.outputs import write_poses_tum
+from marvo.odometry.preprocess import contrast_normalise
 from marvo.odometry.sensors import camera_calibration, imu_noise
 
 log = logging.getLogger("marvo.eval")
@@ -78,8 +79,8 @@ def run_orbslam3(sequence_path, out_tum, vocabulary, inertial: bool = False, pro
     T_b_imu = noise.T_BS if noise is not None else np.eye(4)
     # ORB-SLAM3's T_b_c1 is camera -> IMU (its "body" is the IMU)
     T_bc = np.linalg.inv(T_b_imu) @ T_bs
-    first = seq.image(0)
-    atomic_write_text(settings, settings_yaml(K, width, height, seq.cam0.rate_hz or 10.0, first.ndim == 3, noise, T_bc))
+    # frames go in CLAHE-equalised grey, as for every classical matcher here (see odometry.preprocess)
+    atomic_write_text(settings, settings_yaml(K, width, height, seq.cam0.rate_hz or 10.0, False, noise, T_bc))
     sensor = pyorbslam3.Sensor.IMU_MONOCULAR if inertial else pyorbslam3.Sensor.MONOCULAR
     t_load = time.perf_counter()
     slam = pyorbslam3.Slam(vocab_file=str(vocabulary), settings_file=str(settings), sensor=sensor)
@@ -93,7 +94,7 @@ def run_orbslam3(sequence_path, out_tum, vocabulary, inertial: bool = False, pro
     try:
         for i in tqdm(range(n), desc="orb-slam3", unit="frame", disable=not progress):
             try:
-                image = seq.image(i)
+                image = contrast_normalise(seq.image(i))
             except (MarvoError, OSError, ValueError):
                 T_wc[i] = T_wc[i - 1] if i else np.eye(4)
                 continue

@@ -144,14 +144,16 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
 
 
 def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.ndarray,
-                 cfg: LoopConfig | None = None) -> list[LoopClosure]:
-    """All verified loops among the keyframes (images re-read from the sequence, one pair at a time)."""
+                 cfg: LoopConfig | None = None, prepare=None) -> list[LoopClosure]:
+    """All verified loops among the keyframes (images re-read from the sequence, one pair at a time,
+    through ``prepare``, the front end's image preparation)."""
     cfg = cfg or LoopConfig()
+    prepare = prepare or (lambda image: image)
     times = np.asarray(kf.times)
     loops = []
     for score, i, j in candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg):
         try:
-            img_i, img_j = seq.image(kf.frames[i]), seq.image(kf.frames[j])
+            img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
         except (MarvoError, OSError, ValueError):
             continue
         found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg)

@@ -23,6 +23,7 @@ from marvo.odometry.frontend import LOST, FrameTrack, KeyframeTracker
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses, write_jsonl, write_poses_tum
+from marvo.odometry.preprocess import preprocessor_for
 from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, imu_noise
 from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother
 
@@ -58,9 +59,9 @@ class _Faults:
         log.warning(message, *args)
 
 
-def _read_frame(seq: Sequence, i: int, faults: _Faults) -> np.ndarray | None:
+def _read_frame(seq: Sequence, i: int, faults: _Faults, prepare) -> np.ndarray | None:
     try:
-        return seq.image(i)
+        return prepare(seq.image(i))
     except (MarvoError, OSError, ValueError) as err:
         faults.warn("unreadable_image", "frame %d unreadable (%s); its pose comes from IMU/pressure and its neighbours", i, err)
         return None
@@ -98,6 +99,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             faults.warn("pressure_spike", "pressure spike at t=%.2f-%.2f s: readings ignored (Huber-robust depth factor)", a, b)
 
     matcher_obj = load_matcher(matcher)
+    prepare = preprocessor_for(matcher_obj)
     tracker = KeyframeTracker(matcher_obj, K, width, height)
     smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
                                 depth.lever_arm if depth is not None else None)
@@ -114,7 +116,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     k = -1
     for i in range(n_frames):
         t = float(times[i])
-        image = _read_frame(seq, i, faults)
+        image = _read_frame(seq, i, faults, prepare)
         if k < 0:
             if image is not None:
                 k = 0
@@ -177,7 +179,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
         from marvo.odometry.loop_closure import detect_loops
         from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph
 
-        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher_obj, K)
+        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher_obj, K, prepare=prepare)
         graph = build_pose_graph(kf.ids, kf_T_cam, loops)
         if loops:
             kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_T_cam, _kf_depths(depth, kf_t), T_bs, depth)
