@@ -1,7 +1,6 @@
 """Shared fixtures for the simulator tests: one small generated dive per test worker."""
 from __future__ import annotations
 
-import numpy as np
 import pytest
 import torch
 
@@ -9,6 +8,11 @@ torch.set_num_threads(1)
 
 #: small enough to render in a few seconds on a loaded CPU, long enough to move several frames
 DIVE_ARGS = dict(seconds=3.0, seed=3, water="IB", trajectory="loop", resolution=(96, 72), rate=5.0, camera="down")
+
+
+@pytest.fixture(scope="session")
+def dive_args():
+    return dict(DIVE_ARGS)
 
 
 @pytest.fixture(scope="session")
@@ -26,8 +30,3 @@ def scene():
 
     return Seafloor(5)
 
-
-def down_pose(x: float, y: float, z: float, yaw: float = 0.3) -> np.ndarray:
-    from marvo.sim.pairs import look_pose
-
-    return look_pose(np.array([x, y, z]), yaw, np.pi / 2 - 0.05)

@@ -7,16 +7,14 @@ from marvo.io.sequence import Sequence
 from marvo.io.rotations import poses_to_matrices
 from marvo.sim.dive import synth_dive
 
-from conftest import DIVE_ARGS
 
-
-def test_dive_layout_and_rates(small_dive):
+def test_dive_layout_and_rates(small_dive, dive_args):
     mav0 = small_dive / "mav0"
     for sensor in ("cam0", "depth0", "water0", "imu0", "pressure0", "state_groundtruth_estimate0"):
         assert (mav0 / sensor / "data.csv").is_file(), sensor
     with Sequence.open(small_dive) as s:
-        assert len(s) == int(DIVE_ARGS["seconds"] * DIVE_ARGS["rate"]) + 1
-        assert s.cam0.resolution == DIVE_ARGS["resolution"]
+        assert len(s) == int(dive_args["seconds"] * dive_args["rate"]) + 1
+        assert s.cam0.resolution == dive_args["resolution"]
         assert not np.allclose(s.cam0.T_BS, np.eye(4))
         assert np.all(np.diff(s.imu_t_ns) == 5_000_000)  # 200 Hz
         assert np.all(np.diff(s.pressure_t_ns) == 50_000_000)  # 20 Hz
@@ -69,9 +67,9 @@ def test_pressure_converts_back_to_ground_truth_depth(small_dive):
     assert err.std() < 3 * params["noise_pa"] / rho_g
 
 
-def test_same_seed_same_bytes(small_dive, tmp_path):
+def test_same_seed_same_bytes(small_dive, dive_args, tmp_path):
     again = tmp_path / "again"
-    synth_dive(again, progress=False, **DIVE_ARGS)
+    synth_dive(again, progress=False, **dive_args)
     files = sorted(p.relative_to(small_dive) for p in small_dive.rglob("*") if p.is_file())
     assert files == sorted(p.relative_to(again) for p in again.rglob("*") if p.is_file())
     for rel in files:
@@ -86,8 +84,8 @@ def test_same_seed_same_bytes(small_dive, tmp_path):
     (dict(water="XX"), "XX"), (dict(resolution=(4, 4)), "resolution"), (dict(resolution="big"), "resolution"),
     (dict(camera="sideways"), "camera"), (dict(trajectory="zigzag"), "zigzag"), (dict(rate=0.0), "rate"),
 ])
-def test_bad_arguments_raise_one_line_errors(tmp_path, bad, message):
-    args = dict(DIVE_ARGS, seconds=0.5)
+def test_bad_arguments_raise_one_line_errors(tmp_path, dive_args, bad, message):
+    args = dict(dive_args, seconds=0.5)
     args.update(bad)
     with pytest.raises(MarvoError, match=message) as e:
         synth_dive(tmp_path / "bad", progress=False, **args)
