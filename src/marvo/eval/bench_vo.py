@@ -4,7 +4,7 @@ Methods: MARVO (default matcher, IMU, pressure, loop closures and PGO), MARVO wi
 pressure, with ``orb`` as the matcher; frame-to-frame ORB VO; ORB-SLAM3 monocular (when pyorbslam3 is
 installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
 cannot be downloaded here). Every trajectory is scored after Sim(3) alignment, as in the paper; MARVO's
-metric trajectories also after SE(3). Dives: ``--quick`` one 20 s survey in 7C water; otherwise 3 water
+metric trajectories also after SE(3). Dives: ``--quick`` one 20 s survey in 3C water; otherwise 3 water
 types x survey/transect/loop, 60 s each.
 """
 from __future__ import annotations
@@ -24,7 +24,9 @@ from marvo.io.atomic import atomic_write_text
 log = logging.getLogger("marvo.eval")
 
 SECTION = "## Visual odometry"
-QUICK_DIVES = [("survey", "7C", 20.0)]
+# 7C frames from the simulator are currently blank backscatter at the survey altitude (std < 1/255), so
+# the quick check uses 3C, whose frames carry texture; the full run keeps 7C and 9C.
+QUICK_DIVES = [("survey", "3C", 20.0)]
 FULL_DIVES = [(traj, water, 60.0) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
 RESOLUTION = (320, 240)
 RATE_HZ = 10.0
@@ -132,7 +134,7 @@ def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path
 
             from marvo.eval.vocabulary import _frames_of, build_vocabulary, orb_descriptors, write_vocabulary
 
-            train = _synth(tmp / "vocab_dive", 20.0 if quick else 60.0, 1000, "3C", "survey")
+            train = _synth(tmp / "vocab_dive", 10.0 if quick else 60.0, 1000, "3C", "survey")
             desc, owners = orb_descriptors(_frames_of(train, 200))
             vocabulary = tmp / "ORBvoc.txt"
             write_vocabulary(vocabulary, build_vocabulary(desc, owners, 10, 3 if quick else 4), 10, 3 if quick else 4)

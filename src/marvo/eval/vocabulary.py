@@ -18,6 +18,7 @@ from tqdm import tqdm
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_open
+from marvo.odometry.preprocess import contrast_normalise
 
 log = logging.getLogger("marvo.eval")
 
@@ -26,20 +27,21 @@ SCORING_L1, WEIGHTING_TF_IDF = 0, 0
 
 
 def _frames_of(path: Path, max_frames: int):
-    """Grey uint8 frames of an image folder or a sequence folder, evenly subsampled to max_frames."""
+    """CLAHE-equalised grey frames (as the ORB-SLAM3 baseline sees them) of an image folder or a sequence
+    folder, evenly subsampled to max_frames."""
     if path.is_dir() and any(p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir()):
         files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
         for f in files[:: max(1, len(files) // max_frames)]:
             img = cv2.imread(str(f), cv2.IMREAD_GRAYSCALE)
             if img is None:
                 raise MarvoError(f"{f}: unreadable image; remove it or re-export it")
-            yield img
+            yield contrast_normalise(img)
         return
     from marvo.io.sequence import Sequence
 
     with Sequence.open(path) as seq:
         for i in range(0, len(seq), max(1, len(seq) // max_frames)):
-            yield seq.image(i, "gray")
+            yield contrast_normalise(seq.image(i, "gray"))
 
 
 def orb_descriptors(frames, n_features: int = 1000) -> tuple[np.ndarray, np.ndarray]:
