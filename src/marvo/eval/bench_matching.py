@@ -11,7 +11,9 @@ Results go to ``--json`` and to the ``## Matching`` section of BENCHMARKS.md (un
 """
 from __future__ import annotations
 
+import hashlib
 import json as jsonlib
+import os
 import time
 from datetime import datetime, timezone
 from pathlib import Path
@@ -22,7 +24,7 @@ from tqdm import tqdm
 
 from marvo.errors import MarvoError
 from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error
-from marvo.io.atomic import atomic_write_text
+from marvo.io.atomic import atomic_save_npz, atomic_write_text
 
 GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
 MATCHERS = ("orb", "sift", "xfeat", "loftr", "marvo-nophys", "marvo")
@@ -55,6 +57,35 @@ def held_out_pairs(split: str, n: int):
     src = (SimPairSource if kind == "sim" else PlanarPairSource)((320, 240), seed, water_types=types)
     for _ in range(n):
         yield src.sample()
+
+
+def _source_digest() -> str:
+    """Hash of the code that makes pairs: a cached pair is reused only while that code is unchanged."""
+    import marvo
+
+    root = Path(marvo.__file__).parent
+    h = hashlib.sha1()
+    for f in sorted([*root.glob("sim/*.py"), *root.glob("physics/*.py"), root / "matching" / "pairs.py",
+                     root / "matching" / "sim_pairs.py"]):
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def cached_pairs(split: str, n: int, cache_dir: Path | None):
+    """``held_out_pairs`` through an on-disk cache (``$MARVO_CACHE/bench_pairs``, default ~/.cache/marvo),
+    keyed by split, count and the pair-making code; one pair in memory at a time."""
+    if cache_dir is None:
+        yield from held_out_pairs(split, n)
+        return
+    folder = cache_dir / f"{split}-{n}-{_source_digest()}"
+    files = [folder / f"{k:03d}.npz" for k in range(n)]
+    if not all(f.is_file() for f in files):
+        for k, pair in enumerate(held_out_pairs(split, n)):
+            atomic_save_npz(files[k], compressed=False, **{key: np.asarray(v) for key, v in pair.items()})
+    for f in files:
+        if f.is_file():
+            with np.load(f) as z:
+                yield {k: (str(z[k]) if k == "water" else z[k]) for k in z.files}
 
 
 def _kinect_root() -> Path:
@@ -109,20 +140,23 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
     import torch
 
-    per_split = 2 if quick else 6
+    per_split = 2 if quick else 4
     splits = splits or [f"sim-{g}" for g in GROUPS] + ["rgbd-real"]
+    cache = Path(os.environ.get("MARVO_CACHE", "~/.cache/marvo")).expanduser() / "bench_pairs"
     loaded, missing = load_matchers(matchers)
     rows: dict[str, dict[str, list]] = {m: {} for m in loaded}
     timing_pairs = []
+    load_before = os.getloadavg()[0]
     for split in splits:
-        n = 10 if split == "rgbd-real" and not quick else per_split
-        for pair in tqdm(list(held_out_pairs(split, n)), desc=f"bench matching {split}", unit="pair"):
+        n = 6 if split == "rgbd-real" and not quick else per_split
+        for pair in tqdm(cached_pairs(split, n, cache), total=n, desc=f"bench matching {split}", unit="pair"):
             if len(timing_pairs) < 3:
                 timing_pairs.append(pair)
             for name, m in loaded.items():
                 rows[name].setdefault(split, []).append(evaluate_pair(m, pair))
     results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "quick": quick,
-               "torch_threads": torch.get_num_threads(), "missing": missing, "matchers": {}}
+               "torch_threads": torch.get_num_threads(), "missing": missing, "matchers": {},
+               "load_average": round(max(load_before, os.getloadavg()[0]), 1)}
     for name, m in loaded.items():
         entry = {"parameters": m.num_parameters(), "splits": {}}
         for split, evals in rows[name].items():
@@ -133,7 +167,7 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
                 "matches": float(np.mean([e["matches"] for e in evals])),
                 "inlier_ratio": float(np.mean([e["inlier_ratio"] for e in evals])),
             }
-        reps = 2 if quick else 5
+        reps = 1 if quick else 2
         entry["seconds_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps)
         entry["seconds_640x480"] = time_matcher(m, timing_pairs, (640, 480), reps)
         if hasattr(m, "model"):
@@ -147,7 +181,8 @@ def markdown_section(results: dict, command: str) -> str:
     ms = results["matchers"]
     splits = list(next(iter(ms.values()))["splits"]) if ms else []
     lines = [SECTION, "", f"Measured {results['when']} with `{command}` ({'quick' if results['quick'] else 'full'} run, "
-             f"{results['torch_threads']} torch threads, 2 shared CPU cores, no GPU). Pose AUC@5/10/20 (%) from "
+             f"{results['torch_threads']} torch threads, 2 CPU cores shared with other jobs: load average "
+             f"{results.get('load_average', '?')}, so times are upper bounds). Pose AUC@5/10/20 (%) from "
              "essential matrix + RANSAC at 0.5 px (LoFTR's protocol); pairs per split in brackets.", ""]
     lines.append("| matcher | params | " + " | ".join(f"{s} ({ms[next(iter(ms))]['splits'][s]['pairs']})" for s in splits)
                  + " | s/pair 320x240 | s/pair 640x480 |")

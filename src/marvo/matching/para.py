@@ -62,6 +62,12 @@ class PARA(nn.Module):
         # LN over (C, h, w) of each image: a per-cell LayerNorm over channels alone would divide the scalar
         # Gamma(x) back out of every cell and leave PARA a no-op (see docs/matching.md).
         self.feature_norm = nn.GroupNorm(1, feat_dim)
+        # Start close to plain LoFTR: a small beta makes J_hat ~ I and Gamma ~ 1, and the norm's gain
+        # matches the backbone's raw feature scale (std ~2 at init) so the dual-softmax starts as sharp
+        # as LoFTR's; with gain 1 and Gamma spread over [0.25, 4], the first runs learned coarse matching
+        # markedly slower than LoFTR (docs/matching.md).
+        nn.init.constant_(self.beta_head.bias, -3.0)
+        nn.init.constant_(self.feature_norm.weight, 2.0)
 
     def predict_fields(self, feat: torch.Tensor, image: torch.Tensor) -> dict[str, torch.Tensor]:
         """beta, B_inf and z on the feature grid, with activations that keep them physical."""
