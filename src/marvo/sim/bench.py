@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from marvo.io.atomic import atomic_write_text
 from marvo.sim.camera import CameraRig
@@ -37,7 +38,7 @@ def measure_render(width: int, height: int, frames: int, camera: str = "down", s
     poses = body_to_world(traj.state(5.0 + np.arange(frames + 1) / 10.0)) @ rig.T_BS
     render_view(scene, poses[0], rig.K, width, height, water, rng=noise)  # warm-up: bakes the ground
     wall, cpu = time.perf_counter(), time.process_time()
-    for T in poses[1:]:
+    for T in tqdm(poses[1:], desc=f"bench {width}x{height} {camera}", unit="frame", leave=False):
         render_view(scene, T, rig.K, width, height, water, rng=noise)
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
     geo = time.perf_counter()

@@ -84,7 +84,6 @@ class Seafloor:
         self._cache_tiles = int(cache_tiles)
         self._tiles: collections.OrderedDict[tuple[int, int], Tile] = collections.OrderedDict()
         self._window: GroundWindow | None = None
-        self._window_key: tuple[int, int, int, int] | None = None
         rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 99])
         self._ripple_angle = float(rng.uniform(0, np.pi))
         self._ripple_wavelength = float(rng.uniform(0.45, 0.8))
@@ -276,7 +275,6 @@ class Seafloor:
         gy = np.abs(np.diff(height, axis=0)).max() if height.shape[0] > 1 else 0.0
         self._window = GroundWindow(i0 * s, j0 * s, self.resolution_m, height, albedo, weights,
                                     float(np.hypot(gx, gy) / self.resolution_m), float(height.min()), float(height.max()))
-        self._window_key = (i0, i1, j0, j1)
         return self._window
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -285,7 +283,7 @@ class Seafloor:
         y = np.asarray(y, dtype=np.float64)
         out = np.empty(np.broadcast(x, y).shape)
         x, y = np.broadcast_to(x, out.shape), np.broadcast_to(y, out.shape)
-        s, res, n = self.tile_size_m, self.resolution_m, self.samples_per_tile
+        res, n = self.resolution_m, self.samples_per_tile
         gx, gy = x / res, y / res
         cx, cy = np.floor(gx).astype(np.int64), np.floor(gy).astype(np.int64)
         fx, fy = gx - cx, gy - cy
@@ -298,7 +296,6 @@ class Seafloor:
                 vals[sel] = self.tile(*key).height[iy[sel] - key[1] * n, ix[sel] - key[0] * n]
             return vals
 
-        del s
         a, b = sample(cx, cy), sample(cx + 1, cy)
         c, d = sample(cx, cy + 1), sample(cx + 1, cy + 1)
         top = a + (b - a) * fx
