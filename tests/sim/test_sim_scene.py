@@ -31,7 +31,20 @@ def test_window_matches_point_queries(scene):
     rows, cols = np.array([5, 100, 250]), np.array([7, 300, 330])
     x, y = w.x0 + cols * w.resolution, w.y0 + rows * w.resolution
     np.testing.assert_allclose(scene.height_at(x, y), w.height[rows, cols], atol=1e-5)
-    assert w.lipschitz > 0
+
+
+def test_local_slope_bound_holds(scene):
+    """Every cell's gradient is below the bound of its block (the bound the ray marcher steps by)."""
+    from marvo.sim.scene import SLOPE_BLOCK
+
+    w = scene.window(-8.0, 8.0, -8.0, 8.0)
+    gx = np.abs(np.diff(w.height, axis=1))[:-1] / w.resolution
+    gy = np.abs(np.diff(w.height, axis=0))[:, :-1] / w.resolution
+    grad = np.hypot(gx, gy)
+    rows, cols = np.indices(grad.shape)
+    bound = w.slope_blocks[rows // SLOPE_BLOCK, cols // SLOPE_BLOCK]
+    assert np.all(grad <= bound + 1e-4)
+    assert np.median(w.slope_blocks) < 0.5 * w.slope_blocks.max()  # gentle ground gets long steps
 
 
 def test_scene_holds_rocks_pipes_chains_frames_and_open_sand():

@@ -22,7 +22,7 @@ import os
 import numpy as np
 
 from marvo.errors import MarvoError
-from marvo.sim.scene import GroundWindow, Seafloor
+from marvo.sim.scene import SLOPE_BLOCK, GroundWindow, Seafloor
 from marvo.sim.texture import detail_multiplier, remap_points
 
 #: rays are cut at this range (metres); beyond it, water leaves only veiling light anyway
@@ -62,6 +62,16 @@ class _Ground:
         self.inv_res = np.float32(1.0 / window.resolution)
         self.x_max = np.float32(self.nx - 1.001)
         self.y_max = np.float32(self.ny - 1.001)
+        self.slopes = window.slope_blocks
+        self.slope_flat = self.slopes.ravel()
+        self.inv_block = np.float32(1.0 / (SLOPE_BLOCK * window.resolution))
+        self.block_m = np.float32(SLOPE_BLOCK * window.resolution)
+
+    def local_slope(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Slope bound valid within one block of (x, y)."""
+        bx = np.clip(x * self.inv_block, 0, self.slopes.shape[1] - 1).astype(np.int32)
+        by = np.clip(y * self.inv_block, 0, self.slopes.shape[0] - 1).astype(np.int32)
+        return self.slope_flat[by * np.int32(self.slopes.shape[1]) + bx]
 
     def corners(self, x: np.ndarray, y: np.ndarray):
         gx = np.clip(x * self.inv_res, 0.0, self.x_max)
@@ -118,9 +128,10 @@ def _march(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray) -> np.n
     if n == 0:
         return result
     horizontal = np.hypot(rays.dx, rays.dy)
-    # a step never crosses the surface unseen: the ray sinks by -d_z per unit t, the ground rises at
-    # most lipschitz * horizontal; the floor of one grid cell keeps grazing rays moving
-    safe = (1.0 / np.maximum(ground.w.lipschitz * horizontal - rays.dz, 1e-6)).astype(np.float32)
+    # a step never crosses the surface unseen: the ray sinks by -d_z per unit t, the ground rises at most
+    # slope * horizontal, with the slope bounded over the blocks around the ray point, so the step may
+    # move at most one block sideways; the floor of one grid cell keeps grazing rays moving
+    reach = (ground.block_m / np.maximum(horizontal, 1e-6)).astype(np.float32)
     floor_step = (ground.w.resolution / np.maximum(horizontal, 0.5 * np.abs(rays.dz))).astype(np.float32)
     lo = np.empty(n, np.float32); hi = np.empty(n, np.float32)
     flo = np.empty(n, np.float32); fhi = np.empty(n, np.float32)
@@ -130,9 +141,13 @@ def _march(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray) -> np.n
     inside = f <= 0  # the ray starts at or below the ground: the hit is its start
     result[inside] = t[inside]
     live = np.flatnonzero(~inside & (t < t1))
-    r, t, f, t_end, safe, floor_step = rays.take(live), t[live], f[live], t1[live], safe[live], floor_step[live]
+    r, t, f, t_end = rays.take(live), t[live], f[live], t1[live]
+    horizontal, reach, floor_step = horizontal[live], reach[live], floor_step[live]
     while live.size:
-        tn = np.maximum(f * safe, floor_step)
+        slope = ground.local_slope(r.o[0] + t * r.dx, r.o[1] + t * r.dy)
+        tn = f / np.maximum(slope * horizontal - r.dz, 1e-6)
+        np.minimum(tn, reach, out=tn)
+        np.maximum(tn, floor_step, out=tn)
         tn += t
         np.minimum(tn, t_end, out=tn)
         fn = r.gap(ground, tn)
@@ -146,7 +161,8 @@ def _march(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray) -> np.n
             t, f = tn, fn
             continue
         live = live[keep]
-        r, t, f, t_end, safe, floor_step = r.take(keep), tn[keep], fn[keep], t_end[keep], safe[keep], floor_step[keep]
+        r, t, f, t_end = r.take(keep), tn[keep], fn[keep], t_end[keep]
+        horizontal, reach, floor_step = horizontal[keep], reach[keep], floor_step[keep]
     ids = np.flatnonzero(found)
     if ids.size:
         result[ids] = _refine(ground, rays.take(ids), lo[ids], hi[ids], flo[ids], fhi[ids])

@@ -24,6 +24,7 @@ _RIPPLE_M = 0.035
 _TALLEST_OBJECT_M = 0.9
 _ROCK_CELL_M = 4.0
 _OBJECT_CELL_M = 24.0
+SLOPE_BLOCK = 16  # cells per side of the blocks of the local slope bound
 _COARSE = 4  # smooth fields are evaluated every 4th sample (10 cm) and upsampled
 
 # linear-RGB albedo of each material (before noise and photographic detail)
@@ -61,9 +62,30 @@ class GroundWindow:
     height: np.ndarray
     albedo: np.ndarray
     weights: np.ndarray
-    lipschitz: float  # bound on |grad h| of the bilinear surface, for safe ray-marching steps
     hmin: float
     hmax: float
+
+    @functools.cached_property
+    def slope_blocks(self) -> np.ndarray:
+        """Bound on |grad h| within each SLOPE_BLOCK x SLOPE_BLOCK cell block *and its 8 neighbours*,
+        ``(ceil(ny / B), ceil(nx / B))`` float32: a ray step that moves at most one block sideways stays
+        where this bound holds, so it can be much longer than the global bound allows on gentle ground."""
+        b = SLOPE_BLOCK
+        ny, nx = self.height.shape
+        gx = np.zeros((ny, nx), np.float32)
+        gy = np.zeros((ny, nx), np.float32)
+        gx[:, :-1] = np.abs(np.diff(self.height, axis=1))
+        gy[:-1, :] = np.abs(np.diff(self.height, axis=0))
+        # a cell's bilinear patch uses the differences of its own and the next row / column
+        gx[:-1] = np.maximum(gx[:-1], gx[1:])
+        gy[:, :-1] = np.maximum(gy[:, :-1], gy[:, 1:])
+        by, bx = -(-ny // b), -(-nx // b)
+        pad = ((0, by * b - ny), (0, bx * b - nx))
+        mx = np.pad(gx, pad).reshape(by, b, bx, b).max(axis=(1, 3))
+        my = np.pad(gy, pad).reshape(by, b, bx, b).max(axis=(1, 3))
+        block = np.hypot(mx, my) / self.resolution
+        padded = np.pad(block, 1, mode="edge")
+        return np.max([padded[r:r + by, c:c + bx] for r in range(3) for c in range(3)], axis=0).astype(np.float32)
 
     def contains(self, xmin: float, xmax: float, ymin: float, ymax: float) -> bool:
         ny, nx = self.height.shape
@@ -271,10 +293,8 @@ class Seafloor:
         height = np.block([[t.height for t in row] for row in rows])
         albedo = np.concatenate([np.concatenate([t.albedo for t in row], axis=1) for row in rows], axis=0)
         weights = np.concatenate([np.concatenate([t.weights for t in row], axis=1) for row in rows], axis=0)
-        gx = np.abs(np.diff(height, axis=1)).max() if height.shape[1] > 1 else 0.0
-        gy = np.abs(np.diff(height, axis=0)).max() if height.shape[0] > 1 else 0.0
         self._window = GroundWindow(i0 * s, j0 * s, self.resolution_m, height, albedo, weights,
-                                    float(np.hypot(gx, gy) / self.resolution_m), float(height.min()), float(height.max()))
+                                    float(height.min()), float(height.max()))
         return self._window
 
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
