@@ -75,7 +75,8 @@ def test_true_matches_give_the_true_pose_and_shuffled_ones_fail(kinect_pair):
 
 def test_benchmark_section_replaces_only_its_own():
     results = {"when": "now", "quick": True, "torch_threads": 1, "load_average": 1.0, "missing": {"xfeat": "not installed"},
-               "matchers": {"orb": {"parameters": 0, "seconds_320x240": 0.01, "seconds_640x480": 0.03,
+               "matchers": {"orb": {"parameters": 0, "seconds_320x240": {"wall": 0.01, "cpu": 0.01},
+                                    "seconds_640x480": {"wall": 0.03, "cpu": 0.02},
                                     "splits": {"planar-clear": {"pairs": 2, "auc": [10.0, 20.0, 30.0],
                                                                 "matches": 100.0, "inlier_ratio": 0.5}}}}}
     section = markdown_section(results, "marvo bench matching --quick")

@@ -109,18 +109,51 @@ def evaluate_pair(matcher, pair) -> dict:
     return {"matches": n, "inlier_ratio": est.num_inliers / max(n, 1), "error": max(err_R, err_t)}
 
 
-def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int) -> float:
-    """Mean seconds per pair at ``size`` (W, H); learned matchers run natively at that size."""
+def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int) -> dict:
+    """Mean wall and process-CPU seconds per pair at ``size`` (W, H); learned matchers run natively at
+    that size. On a shared machine wall time grows with the load; CPU time (all threads summed) is the
+    work itself, an upper bound on the wall time of one idle core."""
     from marvo.matching.learned import LearnedMatcher
 
     if isinstance(matcher, LearnedMatcher):
         matcher = LearnedMatcher(matcher.model, resolution=size)
+    import torch
+
     imgs = [(cv2.resize(_uint8(p["image0"]), size), cv2.resize(_uint8(p["image1"]), size)) for p in pairs]
-    matcher.match(*imgs[0])  # warm-up: first-call allocations and lazy imports
-    t0 = time.perf_counter()
-    for k in range(repeats):
-        matcher.match(*imgs[k % len(imgs)])
-    return (time.perf_counter() - t0) / repeats
+    threads = torch.get_num_threads()
+    # one thread while timing: spinning OpenMP workers on a loaded machine would bill idle waits as CPU
+    torch.set_num_threads(1)
+    try:
+        matcher.match(*imgs[0])  # warm-up: first-call allocations and lazy imports
+        t0, c0 = time.perf_counter(), time.process_time()
+        for k in range(repeats):
+            matcher.match(*imgs[k % len(imgs)])
+        return {"wall": (time.perf_counter() - t0) / repeats, "cpu": (time.process_time() - c0) / repeats}
+    finally:
+        torch.set_num_threads(threads)
+
+
+def preset_costs(quick: bool) -> dict:
+    """Seconds per pair and parameters of each preset's architecture at its working size (random
+    weights: the cost does not depend on them)."""
+    import torch
+
+    from marvo.matching.learned import LearnedMatcher
+    from marvo.matching.para_loftr import PARALoFTR
+    from marvo.matching.presets import PRESETS, build_config
+
+    rng = np.random.default_rng(0)
+    costs = {}
+    for preset in PRESETS:
+        if quick and preset == "full":
+            continue
+        torch.manual_seed(0)
+        m = LearnedMatcher(PARALoFTR(build_config(preset, "marvo")))
+        W, H = m.size
+        pair = [{"image0": rng.random((H, W, 3)), "image1": rng.random((H, W, 3))}]
+        costs[preset] = {"size": f"{W}x{H}", "parameters": m.num_parameters(),
+                         "seconds": time_matcher(m, pair, (W, H), 1 if preset == "full" else 3)}
+    return costs
 
 
 def load_matchers(names) -> tuple[dict, dict]:
@@ -173,6 +206,7 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
         if hasattr(m, "model"):
             entry["trained_steps"] = getattr(m.model, "meta", {}).get("steps")
         results["matchers"][name] = entry
+    results["presets"] = preset_costs(quick)
     return results
 
 
@@ -185,20 +219,29 @@ def markdown_section(results: dict, command: str) -> str:
              f"{results.get('load_average', '?')}, so times are upper bounds). Pose AUC@5/10/20 (%) from "
              "essential matrix + RANSAC at 0.5 px (LoFTR's protocol); pairs per split in brackets.", ""]
     lines.append("| matcher | params | " + " | ".join(f"{s} ({ms[next(iter(ms))]['splits'][s]['pairs']})" for s in splits)
-                 + " | s/pair 320x240 | s/pair 640x480 |")
+                 + " | s/pair 320x240 wall (CPU), 1 thread | s/pair 640x480 wall (CPU), 1 thread |")
     lines.append("|---" * (len(splits) + 4) + "|")
     for name, e in ms.items():
         cells = ["/".join(f"{a:.1f}" for a in e["splits"][s]["auc"]) for s in splits]
         lines.append(f"| {name} | {e['parameters'] / 1e6:.2f} M | " + " | ".join(cells)
-                     + f" | {e['seconds_320x240']:.3f} | {e['seconds_640x480']:.3f} |")
+                     + f" | {_t(e['seconds_320x240'])} | {_t(e['seconds_640x480'])} |")
     lines += ["", "Matches per pair / RANSAC inlier ratio:", "",
               "| matcher | " + " | ".join(splits) + " |", "|---" * (len(splits) + 1) + "|"]
     for name, e in ms.items():
         lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['matches']:.0f} / {e['splits'][s]['inlier_ratio']:.2f}"
                                                    for s in splits) + " |")
+    if results.get("presets"):
+        lines += ["", "Architecture cost of each preset at its working size (`marvo` with PARA, random weights):", "",
+                  "| preset | size | params | s/pair wall (CPU) |", "|---|---|---|---|"]
+        for preset, c in results["presets"].items():
+            lines.append(f"| {preset} | {c['size']} | {c['parameters'] / 1e6:.2f} M | {_t(c['seconds'])} |")
     for name, why in results.get("missing", {}).items():
         lines += ["", f"Not run: `{name}`: {why}"]
     return "\n".join(lines) + "\n"
+
+
+def _t(t: dict) -> str:
+    return f"{t['wall']:.3f} ({t['cpu']:.3f})"
 
 
 def replace_section(text: str, section: str) -> str:
