@@ -85,3 +85,15 @@ def test_benchmark_section_replaces_only_its_own():
     new = replace_section(text, section)
     assert "old" not in new and "## Physics\nphys" in new and new.endswith("## VO\nvo\n")
     assert replace_section("# Benchmarks\n", section).count(SECTION) == 1
+
+
+def test_simulator_pairs_overlap_and_carry_every_field():
+    from marvo.matching.sim_pairs import SimPairSource, overlap_fraction, sim_available
+
+    if not sim_available():
+        pytest.skip("the simulator (marvo.sim.render) is not installed")
+    p = SimPairSource((96, 72), seed=2).sample(water_type="3C")
+    assert p["image0"].shape == (72, 96, 3) and p["image0"].dtype == np.float32
+    assert 0.0 <= p["image0"].min() and p["image0"].max() <= 1.0
+    assert p["beta0"].shape == (72, 96, 3) and (p["range0"] > 0).all() and p["water"] == "3C"
+    assert overlap_fraction(p["depth0"], p["depth1"], p["T_0to1"], p["K"]) >= 0.2
