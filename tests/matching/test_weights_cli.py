@@ -111,6 +111,16 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     assert model.para is not None
     path = export_checkpoint(out / "checkpoints" / "last.ckpt", tmp_path / "exp.pt")
     assert load_model(path).num_parameters() == model.num_parameters()
+    # fine-tuning from the exported model: the frozen part of the CNN stays put, the rest moves
+    ft = tmp_path / "ft"
+    assert train_command(model="marvo", preset="tiny", out=str(ft), steps=2, stage="finetune",
+                         init=str(out / "marvo-tiny.pt"), seed=2) == 0
+    tuned = load_model(ft / "marvo-tiny.pt").state_dict()
+    start = model.state_dict()
+    assert torch.equal(tuned["backbone.layer1.0.conv1.weight"], start["backbone.layer1.0.conv1.weight"])
+    assert not torch.equal(tuned["backbone.layer3.0.conv1.weight"], start["backbone.layer3.0.conv1.weight"])
+    with pytest.raises(MarvoError, match="--init"):
+        train_command(model="marvo", preset="tiny", out=str(tmp_path / "ft2"), steps=1, stage="finetune")
     with pytest.raises(MarvoError, match="nothing to resume"):
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "fresh"), steps=1, resume=True)
     with pytest.raises(MarvoError, match="held-out"):
