@@ -31,10 +31,15 @@ def test_binary_kmedians_separates_two_clusters():
     assert {tuple(c) for c in centres} == {tuple(a), tuple(b)}
 
 
-def test_vocab_command_writes_a_dbow2_tree(dive, tmp_path):
-    out = tmp_path / "ORBvoc.txt"
+@pytest.fixture(scope="module")
+def vocabulary(dive, tmp_path_factory):
+    out = tmp_path_factory.mktemp("voc") / "ORBvoc.txt"
     assert main(["vocab", str(dive), "--out", str(out), "--k", "5", "--levels", "3"]) == 0
-    (k, L, scoring, weighting), nodes = read_vocabulary(out)
+    return out
+
+
+def test_vocab_command_writes_a_dbow2_tree(vocabulary):
+    (k, L, scoring, weighting), nodes = read_vocabulary(vocabulary)
     assert (k, L, scoring, weighting) == (5, 3, 0, 0)
     parents = [p for p, *_ in nodes]
     assert parents == sorted(parents)  # breadth-first: parents never decrease
@@ -60,13 +65,11 @@ def test_orb_vo_gives_a_pose_per_frame_up_to_scale(dive, tmp_path):
     assert m["ate_sim3_m"] < 0.3 * m["path_length_m"]
 
 
-def test_orbslam3_runs_with_a_built_vocabulary(dive, tmp_path):
+def test_orbslam3_runs_with_a_built_vocabulary(dive, vocabulary, tmp_path):
     pytest.importorskip("pyorbslam3")
     from marvo.eval.orbslam import run_orbslam3
 
-    voc = tmp_path / "ORBvoc.txt"
-    main(["vocab", str(dive), "--out", str(voc), "--k", "6", "--levels", "3"])
-    info = run_orbslam3(dive, tmp_path / "orbslam.tum", voc)
+    info = run_orbslam3(dive, tmp_path / "orbslam.tum", vocabulary)
     t, xyz, _ = read_tum(tmp_path / "orbslam.tum")
     assert len(t) == 60 and np.all(np.isfinite(xyz))
     assert info["tracked_frames"] > 20

@@ -89,9 +89,11 @@ def test_pose_graph_loop_edge_pulls_the_drifted_square_closed():
     g2, aside = project_se2(graph)
     np.testing.assert_allclose(g2.poses[:, :2], est[:, :2, 3], atol=1e-9)
     np.testing.assert_allclose(aside[:, 0], est[:, 2, 3], atol=1e-9)
-    opt, info = optimise_pose_graph(graph, est, None, np.eye(4), None)
     end_before = np.linalg.norm(est[-1][:3, 3] - truth[-1][:3, 3])
-    end_after = np.linalg.norm(opt[-1][:3, 3] - truth[-1][:3, 3])
-    assert end_after < 0.3 * end_before
+    # GTSAM LM here, and the pgo room's LM (RL-PGO's default is exercised by the pgo tests)
+    for kwargs in ({"use_pgo_room": False}, {"method": "lm"}):
+        opt, info = optimise_pose_graph(graph, est, None, np.eye(4), None, **kwargs)
+        end_after = np.linalg.norm(opt[-1][:3, 3] - truth[-1][:3, 3])
+        assert end_after < 0.3 * end_before, info
     # measurements round-trip through the (x y z qx qy qz qw) rows
     np.testing.assert_allclose(_from7(graph.measurements[0]), np.linalg.inv(est[0]) @ est[1], atol=1e-9)

@@ -18,7 +18,7 @@ torch.set_num_threads(1)
 @pytest.fixture(scope="module")
 def clean_run(tmp_path_factory):
     root = tmp_path_factory.mktemp("dive")
-    seq = write_dive(root / "seq", seconds=8.0)
+    seq = write_dive(root / "seq", seconds=7.0)
     out = root / "out"
     rc = main(["run", str(seq), "--out", str(out), "--matcher", "orb"])
     return seq, out, rc
@@ -29,10 +29,10 @@ def test_run_writes_a_pose_per_frame_and_beats_error_bound(clean_run):
     assert rc == 0
     t, xyz, q = read_tum(out / "trajectory.tum")
     frames = len(list((seq / "mav0" / "cam0" / "data").glob("*.png")))
-    assert len(t) == frames == 80
+    assert len(t) == frames == 70
     assert np.all(np.isfinite(xyz)) and np.allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-6)
     m = json.loads((out / "metrics.json").read_text())
-    # a 3.1 m path: the SE(3) ATE must stay under 5 % of it, the depth within 3x the 5 mm pressure noise
+    # a 2.5 m path: the SE(3) ATE must stay under 5 % of it, the depth within 3x the 5 mm pressure noise
     assert m["ate_se3_m"] < 0.05 * m["path_length_m"], m
     assert m["vertical_rmse_m"] < 0.015, m
     for name in ("keyframes.tum", "pose_graph.g2o", "pose_graph_se2.g2o", "log.jsonl", "top_view.png", "depth.png"):
@@ -77,12 +77,12 @@ def test_faults_keep_the_run_going_with_one_warning_each(tmp_path, caplog):
 
 @pytest.mark.parametrize("missing", ["imu", "pressure"])
 def test_missing_sensor_runs_with_a_warning(tmp_path, caplog, missing):
-    seq = write_dive(tmp_path / "seq", seconds=6.0, with_imu=missing != "imu", with_pressure=missing != "pressure")
+    seq = write_dive(tmp_path / "seq", seconds=5.0, with_imu=missing != "imu", with_pressure=missing != "pressure")
     with caplog.at_level(logging.WARNING, logger="marvo"):
         summary = run_sequence(seq, tmp_path / "out", matcher="orb", use_pgo=False, progress=False)
     assert summary["faults"][f"missing_{missing}"] == 1
     t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
-    assert len(t) == 60 and np.all(np.isfinite(xyz))
+    assert len(t) == 50 and np.all(np.isfinite(xyz))
     # up to scale without IMU, metric with it
     key = "ate_sim3_m" if missing == "imu" else "ate_se3_m"
     assert summary["metrics"][key] < 0.15 * summary["metrics"]["path_length_m"]

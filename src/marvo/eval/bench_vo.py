@@ -38,7 +38,7 @@ def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str) ->
     except ImportError as err:
         raise MarvoError(f"the dive simulator (marvo.sim.dive) is not available ({err}); it generates the benchmark dives") from err
     synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=RESOLUTION,
-               rate=RATE_HZ, camera="down")
+               rate=RATE_HZ, camera="down", progress=False)
     return out
 
 

@@ -104,22 +104,23 @@ def _gtsam_info(I6: np.ndarray) -> np.ndarray:
 
 
 def optimise_pose_graph(graph: PoseGraph3D, kf_T_cam: np.ndarray, kf_z: list | None, T_bs: np.ndarray,
-                        depth) -> tuple[np.ndarray, dict]:
+                        depth, method: str = "default", use_pgo_room: bool = True) -> tuple[np.ndarray, dict]:
     """Optimised keyframe camera poses (N,4,4) and what was done.
 
     Uses ``marvo.pgo.optimize.optimize_pose_graph_3d`` (RL-PGO) when that room provides it; otherwise
     GTSAM Levenberg-Marquardt on the SE(3) graph, with the depth readings as unary factors so closing a
     loop cannot bend the depth profile the pressure sensor measured.
     """
-    try:
-        pgo = importlib.import_module("marvo.pgo.optimize")
-        optimise_3d = getattr(pgo, "optimize_pose_graph_3d")
-    except (ImportError, AttributeError):
-        optimise_3d = None
+    optimise_3d = None
+    if use_pgo_room:
+        try:
+            optimise_3d = getattr(importlib.import_module("marvo.pgo.optimize"), "optimize_pose_graph_3d")
+        except (ImportError, AttributeError):
+            optimise_3d = None
     if optimise_3d is not None:
-        result = optimise_3d(graph, "default")
+        result = optimise_3d(graph, method)
         poses = getattr(result, "poses", result)
-        return np.array([_from7(p) for p in np.asarray(poses)]), {"method": "marvo.pgo default"}
+        return np.array([_from7(p) for p in np.asarray(poses)]), {"method": f"marvo.pgo {method}"}
     from marvo.odometry.factors import depth_factor, huber
 
     fg = gtsam.NonlinearFactorGraph()
