@@ -171,25 +171,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
         raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
     wall_s = time.perf_counter() - t_wall
 
-    kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(T_bs))).matrix() for j in kf.ids])
-    kf_t = np.array(kf.times)
-    loops = []
-    pgo_info = {"method": None}
-    if use_pgo and len(kf.ids) > 2:
-        from marvo.odometry.loop_closure import detect_loops
-        from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph
-
-        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher_obj, K, prepare=prepare)
-        graph = build_pose_graph(kf.ids, kf_T_cam, loops)
-        if loops:
-            kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_T_cam, _kf_depths(depth, kf_t), T_bs, depth)
-    from marvo.odometry.pose_graph import build_pose_graph, write_pose_graphs
-
-    write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
-    frame_T = interpolate_poses(kf_t, kf_T_cam, times)
-    write_poses_tum(out / "trajectory.tum", times, frame_T)
-    write_poses_tum(out / "keyframes.tum", kf_t, kf_T_cam)
-    write_jsonl(out / "log.jsonl", kf.rows)
+    loops, pgo_info, frame_T = _close_loops_and_write(out, seq, kf, smoother, T_bs, thumbs, matcher_obj, K, prepare,
+                                                      depth, times, use_pgo)
 
     duration = float(times[-1] - times[0]) if n_frames > 1 else 0.0
     backend = np.array(kf.backend_ms) if kf.backend_ms else np.zeros(1)
@@ -213,6 +196,32 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     seq.close()
     return summary
+
+
+def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: KeyframeSmoother, T_bs, thumbs,
+                           matcher, K, prepare, depth, times, use_pgo: bool):
+    """Loop closures and pose-graph optimisation over the keyframes, then the trajectory files.
+
+    Returns (loops, what the PGO did, every frame's camera pose (N,4,4)).
+    """
+    from marvo.odometry.loop_closure import detect_loops
+    from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph, write_pose_graphs
+
+    kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(T_bs))).matrix() for j in kf.ids])
+    kf_t = np.array(kf.times)
+    loops, pgo_info = [], {"method": None}
+    if use_pgo and len(kf.ids) > 2:
+        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, prepare=prepare)
+        if loops:
+            graph = build_pose_graph(kf.ids, kf_T_cam, loops)
+            kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_T_cam, _kf_depths(depth, kf_t), T_bs, depth)
+    # the written graph holds the final estimates, so RL-PGO starts from what this run reports
+    write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
+    frame_T = interpolate_poses(kf_t, kf_T_cam, times)
+    write_poses_tum(out / "trajectory.tum", times, frame_T)
+    write_poses_tum(out / "keyframes.tum", kf_t, kf_T_cam)
+    write_jsonl(out / "log.jsonl", kf.rows)
+    return loops, pgo_info, frame_T
 
 
 def _predicted_camera_motion(smoother: KeyframeSmoother, pim, T_bs: np.ndarray) -> np.ndarray:
