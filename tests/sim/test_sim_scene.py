@@ -6,7 +6,7 @@ from marvo.sim.scene import Seafloor
 
 
 def test_tiles_are_deterministic_per_seed():
-    a, b, c = Seafloor(11).tile(2, -1), Seafloor(11).tile(2, -1), Seafloor(12).tile(2, -1)
+    a, b, c = (Seafloor(seed, tile_size_m=2.0).tile(2, -1) for seed in (11, 11, 12))
     assert a.height.tobytes() == b.height.tobytes() and a.albedo.tobytes() == b.albedo.tobytes()
     assert a.height.tobytes() != c.height.tobytes()
 

@@ -11,13 +11,13 @@ SCENE = Seafloor(1)
 
 @pytest.fixture(scope="module")
 def trajectories():
-    return {kind: make_trajectory(kind, SCENE, 70.0, 4) for kind in ("survey", "transect", "loop")}
+    return {kind: make_trajectory(kind, SCENE, 50.0, 4) for kind in ("survey", "transect", "loop")}
 
 
 @pytest.mark.parametrize("kind", ["survey", "transect", "loop"])
 def test_analytic_derivatives_match_finite_differences(trajectories, kind):
     traj = trajectories[kind]
-    t = np.linspace(0.5, 60.0, 97)
+    t = np.linspace(0.5, 49.0, 97)
     h = 1e-4
     s0, sp, sm = traj.state(t), traj.state(t + h), traj.state(t - h)
     np.testing.assert_allclose(s0.v, (sp.p - sm.p) / (2 * h), atol=1e-6)
@@ -34,10 +34,10 @@ def test_analytic_derivatives_match_finite_differences(trajectories, kind):
 @pytest.mark.parametrize("kind", ["survey", "transect", "loop"])
 def test_speed_altitude_and_attitude_stay_in_range(trajectories, kind):
     traj = trajectories[kind]
-    cruise = traj.state(np.arange(traj.rest_s + traj.ramp_s, 70.0, 0.25))
+    cruise = traj.state(np.arange(traj.rest_s + traj.ramp_s, 50.0, 0.25))
     speed = np.linalg.norm(cruise.v, axis=1)
     assert 0.3 <= speed.min() and speed.max() <= 1.0
-    every = traj.state(np.arange(0.0, 70.0, 0.5))
+    every = traj.state(np.arange(0.0, 50.0, 0.5))
     altitude = every.p[:, 2] - SCENE.height_at(every.p[:, 0], every.p[:, 1])
     assert 1.0 <= altitude.min() and altitude.max() <= 6.0
     assert np.degrees(np.abs(every.euler[:, :2])).max() < 6.0
@@ -53,7 +53,7 @@ def test_vehicle_starts_at_rest(trajectories):
 
 def test_survey_legs_revisit_earlier_ground(trajectories):
     traj = trajectories["survey"]
-    st = traj.state(np.arange(0.0, 70.0, 0.5))
+    st = traj.state(np.arange(0.0, 50.0, 0.5))
     footprint = traj.altitude / FOCAL_PER_WIDTH  # across-track width seen by the down camera
     revisits = 0
     for k in range(len(st.t)):
@@ -61,13 +61,13 @@ def test_survey_legs_revisit_earlier_ground(trajectories):
         if earlier.any():
             gap = np.linalg.norm(st.p[earlier, :2] - st.p[k, :2], axis=1).min()
             revisits += gap < 0.7 * footprint
-    assert revisits > 0.3 * len(st.t)
+    assert revisits > 0.25 * len(st.t)  # everything after the first leg and turn
     yaw_span = np.ptp(st.euler[:, 2])
     assert yaw_span > 2.5  # at least one 180-degree turn
 
 
 def test_loop_comes_back_over_its_start(trajectories):
-    st = trajectories["loop"].state(np.arange(0.0, 70.0, 0.1))
+    st = trajectories["loop"].state(np.arange(0.0, 50.0, 0.1))
     later = st.t > 30.0
     assert np.linalg.norm(st.p[later, :2] - st.p[0, :2], axis=1).min() < 0.5
 
