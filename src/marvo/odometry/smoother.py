@@ -81,6 +81,7 @@ class SmootherConfig:
     motion_rot_sigma_per_s: float = 0.3  # rad/s, the no-IMU constant-velocity prior
     motion_trans_sigma_per_s: float = 0.5  # m/s
     first_scale_sigma: float = 0.05  # log-units, fixes monocular scale when there is no IMU
+    first_scale_sigma_with_depth: float = 2.0  # log-units: a hint only, pressure may observe the scale
     min_baseline_m: float = 0.02  # floor for the translation sigma of the visual factor
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
     huber_k: float = 1.345
@@ -96,6 +97,7 @@ class KeyframeSmoother:
         self.T_bs = gtsam.Pose3(np.asarray(T_bs_cam, dtype=float))
         self.imu_params = imu_params
         self.lever = np.zeros(3) if pressure_lever_arm is None else np.asarray(pressure_lever_arm, float)
+        self.has_depth = pressure_lever_arm is not None
         self.estimates: dict[int, KeyframeEstimate] = {}
         self.update_ms: list[float] = []
         self._scale_count = 0
@@ -216,9 +218,11 @@ class KeyframeSmoother:
         values.insert(key, np.array([np.log(baseline)]))
         stamps[key] = t
         if not self.use_imu and not self._scale_anchored:
-            # monocular: the first baseline sets the unit of length
+            # no IMU: the first baseline sets the unit of length; with a depth sensor only loosely, so
+            # that vertical motion measured by pressure can fix the metric scale where there is some
+            sigma = self.cfg.first_scale_sigma if not self.has_depth else self.cfg.first_scale_sigma_with_depth
             graph.add(gtsam.PriorFactorVector(key, np.array([np.log(baseline)]),
-                                              gtsam.noiseModel.Isotropic.Sigma(1, self.cfg.first_scale_sigma)))
+                                              gtsam.noiseModel.Isotropic.Sigma(1, sigma)))
             self._scale_anchored = True
         prev_key = self._constraint_key.get(c.previous_constraint) if c.previous_constraint is not None else None
         if c.log_ratio is not None and prev_key is not None and self._key_alive(prev_key):
