@@ -19,7 +19,7 @@ from tqdm import tqdm
 from marvo.io.atomic import atomic_write_text
 from marvo.sim.camera import CameraRig
 from marvo.sim.dive import body_to_world, single_torch_thread, synth_dive
-from marvo.sim.render import cast_view, render_view
+from marvo.sim.render import cast_view, render_view, shade_view, through_water
 from marvo.sim.scene import Seafloor
 from marvo.sim.trajectory import make_trajectory
 
@@ -27,7 +27,8 @@ SECTION = "## Simulator"
 
 
 def measure_render(width: int, height: int, frames: int, camera: str = "down", seed: int = 0) -> dict:
-    """Render ``frames`` consecutive 10 Hz frames of a survey at ``width x height``; timings per frame."""
+    """Render ``frames`` consecutive 10 Hz frames of a survey at ``width x height``; timings per frame,
+    whole and by stage (geometry = ray casting, shading = albedo and light, water = model + noise + sRGB)."""
     from marvo.physics.water import sample_water
 
     scene = Seafloor(seed)
@@ -37,17 +38,22 @@ def measure_render(width: int, height: int, frames: int, camera: str = "down", s
     noise = np.random.default_rng(seed + 1)
     poses = body_to_world(traj.state(5.0 + np.arange(frames + 1) / 10.0)) @ rig.T_BS
     render_view(scene, poses[0], rig.K, width, height, water, rng=noise)  # warm-up: bakes the ground
+    stages = {"geometry": 0.0, "shading": 0.0, "water": 0.0}
     wall, cpu = time.perf_counter(), time.process_time()
     for T in tqdm(poses[1:], desc=f"bench {width}x{height} {camera}", unit="frame", leave=False):
-        render_view(scene, T, rig.K, width, height, water, rng=noise)
+        t0 = time.perf_counter()
+        geo = cast_view(scene, T, rig.K, width, height)
+        t1 = time.perf_counter()
+        radiance = shade_view(geo, rig.K)
+        t2 = time.perf_counter()
+        through_water(geo, radiance, water, noise)
+        t3 = time.perf_counter()
+        for name, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2)):
+            stages[name] += dt
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    geo = time.perf_counter()
-    for T in poses[1:]:
-        cast_view(scene, T, rig.K, width, height)
-    geo = time.perf_counter() - geo
     return {"resolution": f"{width}x{height}", "camera": camera, "frames": frames, "fps": frames / wall,
             "ms_per_frame": 1e3 * wall / frames, "cpu_ms_per_frame": 1e3 * cpu / frames,
-            "geometry_ms_per_frame": 1e3 * geo / frames}
+            **{f"{k}_ms_per_frame": 1e3 * v / frames for k, v in stages.items()}}
 
 
 def measure_dive(seconds: float, resolution: tuple[int, int]) -> dict:
@@ -72,11 +78,13 @@ def render_section(results: dict, command: str) -> str:
              f"{os.cpu_count()} shared cores (other engineers' jobs; an idle machine is faster). "
              "RGB + depth + water fields per frame, numpy ray casting (coarse-to-fine) and the physics "
              "room's water model on one torch thread:", "", "```", command, "```", "",
-             "| resolution | camera | frames | frames/s (wall) | ms/frame (wall) | CPU ms/frame | geometry ms/frame |",
+             "| resolution | camera | frames | frames/s (wall) | ms/frame (wall) | CPU ms/frame | "
+             "geometry / shading / water ms (wall) |",
              "|---|---|---|---|---|---|---|"]
     for r in results["render"]:
         lines.append(f"| {r['resolution']} | {r['camera']} | {r['frames']} | {r['fps']:.2f} | {r['ms_per_frame']:.0f} | "
-                     f"{r['cpu_ms_per_frame']:.0f} | {r['geometry_ms_per_frame']:.0f} |")
+                     f"{r['cpu_ms_per_frame']:.0f} | {r['geometry_ms_per_frame']:.0f} / {r['shading_ms_per_frame']:.0f} / "
+                     f"{r['water_ms_per_frame']:.0f} |")
     if results.get("dive"):
         d = results["dive"]
         lines += ["", f"Whole dive written to disk (`synth_dive`, {d['resolution']}, {d['seconds']:.0f} s, "
@@ -109,7 +117,8 @@ def bench_synth(quick: bool = False, json: str | None = None, no_write: bool = F
     results["peak_rss_mb"] = peak_rss_mb()
     for r in render:
         print(f"{r['resolution']} {r['camera']}: {r['fps']:.2f} frames/s ({r['ms_per_frame']:.0f} ms wall, "
-              f"{r['cpu_ms_per_frame']:.0f} ms CPU, geometry {r['geometry_ms_per_frame']:.0f} ms)")
+              f"{r['cpu_ms_per_frame']:.0f} ms CPU; geometry {r['geometry_ms_per_frame']:.0f}, shading "
+              f"{r['shading_ms_per_frame']:.0f}, water {r['water_ms_per_frame']:.0f} ms)")
     if results["dive"]:
         print(f"whole dive {results['dive']['resolution']}: {results['dive']['fps']:.2f} frames/s")
     print(f"peak RSS {results['peak_rss_mb']:.0f} MB, load average {results['load']:.1f}")

@@ -355,15 +355,26 @@ def render_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, he
         simplified-model attenuation at that range, ``B_inf (3,) float32``, ``linear (H, W, 3) float32``
         the in-air linear radiance before water.
     """
-    from marvo.physics.sensor import add_sensor_noise, linear_to_srgb
-
     geo = cast_view(scene, T_wc, K, width, height, max_range)
+    return through_water(geo, shade_view(geo, K), water, rng)
+
+
+def shade_view(geo: dict, K: np.ndarray) -> np.ndarray:
+    """In-air linear radiance ``(H, W, 3)`` of a ``cast_view`` result (0 where no ground is hit)."""
+    height, width = geo["depth"].shape
     hit = geo["hit"]
     radiance = np.zeros((width * height, 3), np.float32)
     if hit.size:
         footprint = float(np.median(geo["range"].ravel()[hit])) / float(np.asarray(K)[0, 0])
         radiance[hit] = shade(geo["window"], geo["hit_x"], geo["hit_y"], footprint)
-    radiance = radiance.reshape(height, width, 3)
+    return radiance.reshape(height, width, 3)
+
+
+def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Generator | None = None) -> dict:
+    """The ``render_view`` outputs from geometry and in-air radiance: water model, noise, sRGB, fields."""
+    from marvo.physics.sensor import add_sensor_noise, linear_to_srgb
+
+    height, width = geo["depth"].shape
     rng_m = np.nan_to_num(geo["range"], nan=0.0)
     if water is None:
         linear = add_sensor_noise(radiance, rng) if rng is not None else radiance
