@@ -86,6 +86,7 @@ class SmootherConfig:
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
     huber_k: float = 1.345
     relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1  # every update: skipping (5) cut p50 11 -> 4 ms but broke monocular convergence
 
 
 class KeyframeSmoother:
@@ -110,7 +111,7 @@ class KeyframeSmoother:
         p = gtsam.ISAM2Params()
         p.setFactorization("QR")
         p.setRelinearizeThreshold(self.cfg.relinearize_threshold)
-        p.relinearizeSkip = 1
+        p.relinearizeSkip = self.cfg.relinearize_skip
         return gtsam.IncrementalFixedLagSmoother(self.cfg.lag_s, p)
 
     @property
