@@ -83,3 +83,24 @@ def test_bad_inputs_raise_one_line_errors(scene, bad):
     with pytest.raises(MarvoError) as e:
         render_view(scene, args["T_wc"], args["K"], args["width"], args["height"])
     assert "\n" not in str(e.value)
+
+
+def _mean_depth_in_child(args):
+    scene_seed, T = args
+    from marvo.sim.scene import Seafloor
+
+    return float(render_view(Seafloor(scene_seed), T, CameraRig("down", 160, 128, 10.0).K, 160, 128)["depth"].mean())
+
+
+def test_rendering_works_in_forked_workers():
+    """A DataLoader-style forked worker must not wait on the parent's (absent) ray-casting threads."""
+    import multiprocessing
+
+    from marvo.sim.scene import Seafloor
+
+    T = look_pose(np.array([2.0, 1.0, -12.5]), 0.2, 1.45)
+    here = _mean_depth_in_child((8, T))  # the parent uses its thread pool first
+    assert float(Seafloor(8).height_at(2.0, 1.0)) < -12.5
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        there = pool.map(_mean_depth_in_child, [(8, T)], chunksize=1)[0]
+    assert there == pytest.approx(here, rel=1e-6)

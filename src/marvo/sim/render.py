@@ -177,14 +177,16 @@ def _march_parallel(ground: _Ground, rays: _Rays, t0: np.ndarray, t1: np.ndarray
         return _march(ground, rays, t0, t1)
     parts = [np.arange(k, n, _THREADS) for k in range(_THREADS)]
     out = np.empty(n, np.float32)
-    results = _pool().map(lambda ids: _march(ground, rays.take(ids), t0[ids], t1[ids]), parts)
+    results = _pool(os.getpid()).map(lambda ids: _march(ground, rays.take(ids), t0[ids], t1[ids]), parts)
     for ids, r in zip(parts, results):
         out[ids] = r
     return out
 
 
 @functools.lru_cache(maxsize=1)
-def _pool() -> concurrent.futures.ThreadPoolExecutor:
+def _pool(pid: int) -> concurrent.futures.ThreadPoolExecutor:
+    """The ray-casting threads of process ``pid``: a forked child (a DataLoader worker) inherits the
+    parent's pool object but not its threads, so it must make its own or its work would never run."""
     return concurrent.futures.ThreadPoolExecutor(max_workers=_THREADS, thread_name_prefix="marvo-raycast")
 
 
