@@ -95,3 +95,13 @@ def test_missing_calibration_is_a_one_line_error(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2
     assert len(err.splitlines()) == 1 and "sensor.yaml" in err
+
+
+@pytest.mark.parametrize("seconds, frames", [(0.1, 1), (0.3, 3)])
+def test_tiny_sequences_still_get_poses(tmp_path, seconds, frames):
+    """One frame, or three of a resting vehicle: poses written, metrics skipped with a warning."""
+    seq = write_dive(tmp_path / "seq", seconds=seconds)
+    summary = run_sequence(seq, tmp_path / "out", matcher="orb", progress=False)
+    t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
+    assert len(t) == frames and np.all(np.isfinite(xyz))
+    assert summary["faults"]["no_metrics"] == 1 and "metrics" not in summary

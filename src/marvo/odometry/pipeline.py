@@ -188,7 +188,11 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     if seq.groundtruth is not None:
         from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
 
-        summary["metrics"] = write_run_report(out, seq)
+        try:
+            summary["metrics"] = write_run_report(out, seq)
+        except MarvoError as err:
+            # e.g. a 1-frame sequence, or ground truth that does not overlap the frames: the run stands
+            faults.warn("no_metrics", "no metrics.json: %s", err)
     elif viz:
         from marvo.eval.report import plot_run
 
