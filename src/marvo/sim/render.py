@@ -148,9 +148,7 @@ def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float
     albedo = remap_points(window.albedo, gx, gy).astype(np.float32) * np.float32(1.0 / 255.0)
     # layer weights vary over metres: the nearest grid sample is enough
     weights = remap_points(window.weights, gx, gy, nearest=True).astype(np.float32) * np.float32(1.0 / 255.0)
-    world_x = x + np.float32(window.x0)
-    world_y = y + np.float32(window.y0)
-    detail = detail_multiplier(weights, world_x, world_y, footprint_m)
+    detail = detail_multiplier(weights, x, y, footprint_m, origin=(window.x0, window.y0))
     return np.clip(albedo * (detail * light)[:, None], 0.0, 1.0)
 
 

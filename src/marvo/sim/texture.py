@@ -66,34 +66,41 @@ def remap_points(image: np.ndarray, u: np.ndarray, v: np.ndarray, nearest: bool 
 def sample_periodic(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear lookup of a periodic single-channel image at texel coordinates (u right, v down)."""
     h, w = image.shape
-    # reduce modulo the period in float64 first: float32 texel coordinates far from the origin lose bits
-    return remap_points(image, np.mod(u, w), np.mod(v, h), wrap=True)
+    # remap's fixed-point maps hold coordinates below 32767: reduce modulo the period first
+    return remap_points(image, np.mod(u, np.float32(w)), np.mod(v, np.float32(h)), wrap=True)
 
 
-def sample_layer(name: str, period_m: float, angle: float, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
-    """Detail multiplier (mean about 1) of one photograph laid on the ground at world (x, y) metres."""
+def sample_layer(name: str, period_m: float, angle: float, x: np.ndarray, y: np.ndarray, footprint_m: float,
+                 origin: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Detail multiplier (mean about 1) of one photograph laid on the ground at world points
+    ``origin + (x, y)`` metres; ``x, y`` are small offsets (float32), the origin is exact (float64)."""
     level = mip_level_for(footprint_m, period_m)
     image = detail_pyramid(name)[level]
+    h, w = image.shape
     texels_per_m = image.shape[0] / period_m
     c, s = np.cos(angle), np.sin(angle)
-    x = x.astype(np.float64)
-    y = y.astype(np.float64)
-    return sample_periodic(image, (c * x - s * y) * texels_per_m, (s * x + c * y) * texels_per_m)
+    # the origin's texel phase in float64, the per-point offsets in float32: no precision lost far out
+    u0 = np.float32(np.mod((c * origin[0] - s * origin[1]) * texels_per_m, w))
+    v0 = np.float32(np.mod((s * origin[0] + c * origin[1]) * texels_per_m, h))
+    cu, su = np.float32(c * texels_per_m), np.float32(s * texels_per_m)
+    return sample_periodic(image, cu * x - su * y + u0, su * x + cu * y + v0)
 
 
-def detail_multiplier(weights: np.ndarray, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
-    """Per-point albedo multiplier from the baked layer weights ``(N, len(DETAIL_LAYERS))`` in [0, 1].
+def detail_multiplier(weights: np.ndarray, x: np.ndarray, y: np.ndarray, footprint_m: float,
+                      origin: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """Per-point albedo multiplier from the baked layer weights ``(N, len(DETAIL_LAYERS))`` in [0, 1],
+    at world points ``origin + (x, y)``.
 
     Where all weights are 0 (bare sand) the multiplier is 1: those stretches keep only the faint coarse
     albedo variation, the low texture real sand has.
     """
     out = np.ones(x.shape, dtype=np.float32)
     textured = weights.sum(axis=1)
-    coarse = sample_layer("gravel", COARSE_GRAVEL_PERIOD_M, 2.2, x, y, footprint_m)
+    coarse = sample_layer("gravel", COARSE_GRAVEL_PERIOD_M, 2.2, x, y, footprint_m, origin)
     out += 0.35 * textured * (coarse - 1.0)
     for k, (name, period, angle) in enumerate(DETAIL_LAYERS):
         w = weights[:, k]
         if not np.any(w > 0.0):
             continue
-        out += w * (sample_layer(name, period, angle, x, y, footprint_m) - 1.0)
+        out += w * (sample_layer(name, period, angle, x, y, footprint_m, origin) - 1.0)
     return np.clip(out, 0.05, 3.0)
