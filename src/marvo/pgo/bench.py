@@ -149,8 +149,10 @@ def render_section(rows: list[dict], quick: bool, scores: dict | None = None) ->
            f"torch threads {torch.get_num_threads()}, CPU shared with other jobs). F = g2o chi2 = 2 x GTSAM error, "
            "lower is better; time in seconds (wall). Noisy variants add N(0, sigma^2) to every relative rotation "
            "(seed 0) and start from dead reckoning. RL rows use the shipped policy "
-           "(src/marvo/weights/pgo/policy.pt); `select` = MARVO's edge selection, `cycle` = RL-PGO's cycling "
-           "rotation-only variant.", "",
+           "(src/marvo/weights/pgo/policy.pt, trained at beta = 0.5 with edge selection; the b=0 and `cycle` "
+           "rows run that same policy under the uniform cost or the cycling rotation-only action, no policy "
+           "was trained for them); `select` = MARVO's edge selection, `cycle` = RL-PGO's cycling variant. "
+           "SE(3) rows (parking-garage) run each planar method on the SE(2) projection, lift, then LM on SE(3).", "",
            "| graph | poses | edges | " + " | ".join(methods) + " |",
            "|---|---|---|" + "---|" * len(methods)]
     for g in graphs:
