@@ -1,7 +1,7 @@
 """``marvo bench vo``: the paper's Table 2 on generated dives, written to BENCHMARKS.md.
 
-Methods: MARVO (default matcher, IMU, pressure, loop closures and PGO), MARVO without IMU, without
-pressure, with ``orb`` as the matcher; frame-to-frame ORB VO; ORB-SLAM3 monocular (when pyorbslam3 is
+Methods: MARVO (default matcher, IMU, pressure, loop closures and PGO), MARVO with ``orb`` as the
+matcher, and (full run only) MARVO without IMU and without pressure; frame-to-frame ORB VO; ORB-SLAM3 monocular (when pyorbslam3 is
 installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
 cannot be downloaded here). Every trajectory is scored after Sim(3) alignment, as in the paper; MARVO's
 metric trajectories also after SE(3). Dives: ``--quick`` one 20 s survey in 3C water; otherwise 3 water
@@ -42,19 +42,22 @@ def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str) ->
     return out
 
 
-def _marvo_variants():
-    return [("MARVO", {}), ("MARVO no IMU", {"use_imu": False}), ("MARVO no pressure", {"use_pressure": False}),
-            ("MARVO orb matcher", {"matcher": "orb"})]
+def _marvo_variants(quick: bool):
+    """MARVO configurations; the sensor ablations only in the full run (each costs a run of the default matcher)."""
+    runs = [("MARVO", {}), ("MARVO orb matcher", {"matcher": "orb"})]
+    if not quick:
+        runs += [("MARVO no IMU", {"use_imu": False}), ("MARVO no pressure", {"use_pressure": False})]
+    return runs
 
 
-def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None) -> list[dict]:
+def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool = False) -> list[dict]:
     """Every method on one dive: one row per method with its metrics and runtime."""
     from marvo.eval.orb_vo import run_orb_vo
     from marvo.eval.trajectory import evaluate_files
     from marvo.odometry.pipeline import run_sequence
 
     rows = []
-    for name, kwargs in _marvo_variants():
+    for name, kwargs in _marvo_variants(quick):
         out = work / name.replace(" ", "_")
         s = run_sequence(seq, out, progress=False, **kwargs)
         sim3 = evaluate_files(out / "trajectory.tum", seq, "sim3")
@@ -144,7 +147,7 @@ def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path
             name = f"{traj} {water} {seconds:g}s seed {n}"
             print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
             seq = _synth(tmp / f"dive{n}", seconds, n, water, traj)
-            results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary)})
+            results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary, quick)})
     command = "marvo bench vo" + (" --quick" if quick else "")
     section = markdown_section(results, command, quick)
     print(section)
