@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D, PoseGraph3D, read_pose_graph, write_g2o
@@ -73,10 +74,15 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
     elif method == "rl+lm":
         poses = _rl_then_lm(graph, rl_options)
     else:
-        # a short rollout: the agent's gains come early, and the default must stay cheaper than Shonan
+        # a short rollout keeps the default cheaper than Shonan from a random start (BENCHMARKS.md)
         rl_short = {"steps": DEFAULT_RL_STEPS, **(rl_options or {})}
-        tried = {"lm": solvers.lm_2d(graph), "lago+lm": solvers.lm_2d(graph, solvers.lago_2d(graph)),
-                 "rl+lm": _rl_then_lm(graph, rl_short)}
+        stages = tqdm(total=4, desc="default", unit="stage", disable=None, leave=False)
+        tried = {}
+        for name, run in (("lm", lambda: solvers.lm_2d(graph)),
+                          ("lago+lm", lambda: solvers.lm_2d(graph, solvers.lago_2d(graph))),
+                          ("rl+lm", lambda: _rl_then_lm(graph, rl_short))):
+            tried[name] = run()
+            stages.update(1)
         candidates = {k: cost(p) for k, p in tried.items()}
         best = min(candidates, key=candidates.get)
         try:
@@ -84,7 +90,8 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
             candidates["shonan(warm)+lm"] = cost(tried["shonan(warm)+lm"])
         except MarvoError:
             pass  # Shonan did not certify: the other candidates stand
-
+        stages.update(1)
+        stages.close()
         poses = tried[min(candidates, key=candidates.get)]
     return OptimizeResult(poses, cost(poses), method, time.perf_counter() - t0, candidates)
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D
@@ -53,8 +54,10 @@ def rl_refine_rotations(graph: PoseGraph2D, agent: RecurrentSAC | None = None, b
     env = PoseGraphEnv(graph, beta=beta, max_steps=steps, mode=mode)
     obs, info = env.reset()
     hidden = None
-    with torch.no_grad():
+    # disable=None: a bar on a terminal, silent in logs and tests
+    with torch.no_grad(), tqdm(total=steps, desc="rl refine", unit="step", disable=None, leave=False) as bar:
         for _ in range(steps):
+            bar.update(1)
             action, hidden = agent.act(obs, hidden, deterministic)
             if mode == "cycle":
                 action = action[-1:]  # the rotation gain of the edge-selecting action layout
