@@ -103,3 +103,15 @@ def test_bad_input_is_one_line_error_naming_the_file(tmp_path, case):
 def test_missing_file_is_an_error(tmp_path):
     with pytest.raises(MarvoError, match="cannot read"):
         read_pose_graph(tmp_path / "absent.g2o")
+
+
+def test_toro_3d_euler_angles_become_quaternions(tmp_path):
+    p = tmp_path / "g3.graph"
+    info = " ".join("1" if k in (0, 6, 11, 15, 18, 20) else "0" for k in range(21))  # identity, upper triangle
+    p.write_text(f"VERTEX3 0 0 0 0 0 0 0\nVERTEX3 1 1 2 3 0 0 1.5707963267948966\nEDGE3 0 1 1 2 3 0 0 0.5 {info}\n")
+    g = read_pose_graph(p)
+    assert isinstance(g, PoseGraph3D) and detect_format(p) == "toro-3d"
+    s = np.sqrt(0.5)
+    np.testing.assert_allclose(g.poses[1], [1, 2, 3, 0, 0, s, s], atol=1e-12)
+    np.testing.assert_allclose(g.measurements[0, 3:], [0, 0, np.sin(0.25), np.cos(0.25)], atol=1e-12)
+    np.testing.assert_array_equal(g.information[0], np.eye(6))
