@@ -122,6 +122,10 @@ def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | 
 
 def optimize_command(input: str, out: str, method: str = "default") -> int:
     """CLI handler of ``marvo pgo optimize IN --out OUT [--method NAME]``: writes g2o."""
+    import torch
+
+    # the GNN is small: one thread is as fast, and the benchmark's timings were taken with one
+    torch.set_num_threads(1)
     graph = read_pose_graph(input)
     if isinstance(graph, PoseGraph3D):
         start = solvers.chi2_3d(graph)
