@@ -43,6 +43,7 @@ def policy_payload(agent: RecurrentSAC, conf: dict, beta: float) -> dict:
 
 
 def run_episode(env: PoseGraphEnv, agent: RecurrentSAC, rng: np.random.Generator, random_actions: bool) -> Episode:
+    """One episode on a fresh generated graph, with the agent's sampled actions or uniform random ones."""
     obs, _ = env.reset(seed=int(rng.integers(2**31)))
     feats, actions, rewards, terms = [obs.edges], [], [], []
     hidden = None
