@@ -59,11 +59,42 @@ def test_draws_cover_the_real_photo_percentiles(draws):
     for z, medians in BETA_D_MEDIAN.items():
         p10, p90 = np.percentile([w.beta_D(z) for w in draws], [10, 90], axis=0)
         assert np.all(p10 <= medians) and np.all(p90 >= medians)
+    # the veiling light as recorded (exposure folded in) stays below white: open water never saturates,
+    # unlike the fits' green/blue median ~1.0, which sit on Sea-thru's bound (docs/physics.md)
     B_inf = np.array([w.B_inf for w in draws])
-    assert B_inf.min() >= 0 and B_inf.max() <= 1
-    lo, mid, hi = np.percentile(B_inf, [10, 50, 95], axis=0)
-    assert lo[0] < 0.2 and hi[0] > 0.7 and 0.25 < mid[0] < 0.5  # red spans 0-1, median 0.37
-    assert lo[1] <= 0.32 and lo[2] <= 0.29 and hi[1] >= 0.99 and hi[2] >= 0.99
+    assert B_inf.min() >= 0 and B_inf.max() <= 0.9 + 1e-9
+    lo = np.percentile(B_inf, 10, axis=0)
+    assert lo[0] < 0.2 and lo[1] <= 0.32 and lo[2] <= 0.29
+
+
+def test_beta_B_tail_is_truncated_at_two_sigma():
+    for name in ("7C", "9C"):
+        rng = np.random.default_rng(4)
+        green = np.array([sample_water(rng, name).beta_B[1] for _ in range(400)])
+        spread = np.log(green / np.median(green))
+        assert spread.max() <= 2 * 0.5 + 0.05 and spread.min() >= -2 * 0.5 - 0.05
+        assert 0.3 < spread.std() < 0.55
+
+
+def test_exposure_meters_the_nominal_scene_to_middle_grey():
+    from marvo.physics.sensor import LUMA_WEIGHTS, MIDDLE_GREY
+    from marvo.physics.water import expected_radiance, expose
+
+    for name in ("I", "3C", "9C"):
+        raw = sample_water(np.random.default_rng(11), name, nominal_range_m=None)
+        assert raw.exposure == 1.0
+        seen = expose(raw, 3.0)
+        gain = seen.exposure
+        np.testing.assert_allclose(seen.W, raw.W * gain)
+        np.testing.assert_allclose(seen.B_inf, raw.B_inf * gain)
+        luma = float(np.dot(LUMA_WEIGHTS, expected_radiance(seen, 3.0)))
+        capped = np.isclose(seen.B_inf.max(), 0.9)
+        assert np.isclose(luma, MIDDLE_GREY) or (capped and luma < MIDDLE_GREY)
+        # an exposed draw is the physical one times the gain: same seed, same water
+        again = sample_water(np.random.default_rng(11), name, nominal_range_m=3.0)
+        np.testing.assert_allclose(again.B_inf, seen.B_inf)
+    with pytest.raises(MarvoError, match="nominal range"):
+        expose(raw, -1.0)
 
 
 def test_median_fit_passes_through_the_sea_thru_medians():

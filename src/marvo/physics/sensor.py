@@ -1,4 +1,4 @@
-"""The camera sensor: sRGB transfer curves and Poisson-Gaussian (shot + read) noise.
+"""The camera sensor: exposure metering, sRGB transfer curves and Poisson-Gaussian (shot + read) noise.
 
 The image formation model works on linear radiance. Photographs and 8-bit frames are sRGB-encoded, so
 in-air RGB is linearised before the model and the underwater result is re-encoded after it; noise is
@@ -13,6 +13,10 @@ import numpy as np
 FULL_WELL_E = 4000.0
 #: Read-noise std as a fraction of full scale (0.5 of an 8-bit code).
 READ_NOISE = 0.002
+#: Linear luminance an auto-exposure meters the scene to: photographic middle grey (sRGB ~118 of 255).
+MIDDLE_GREY = 0.18
+#: Rec. 709 luminance weights of linear RGB, the metering a camera does.
+LUMA_WEIGHTS = (0.2126, 0.7152, 0.0722)
 
 
 def srgb_to_linear(x: np.ndarray) -> np.ndarray:
@@ -25,6 +29,22 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
     """IEC 61966-2-1 sRGB encoding of linear values, clipped to [0, 1] (float32 stays float32)."""
     x = np.clip(_float(x), 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(x.dtype, copy=False)
+
+
+def exposure_gain(expected_linear: np.ndarray, brightest_linear: np.ndarray | None = None,
+                  target: float = MIDDLE_GREY, headroom: float = 0.9, gain_range: tuple[float, float] = (0.05, 20.0)) -> float:
+    """The gain a metering camera applies so a scene of mean linear RGB ``expected_linear (3,)`` reads
+    ``target`` luminance.
+
+    ``brightest_linear (3,)``, when given, is the brightest radiance the scene is expected to hold (the
+    veiling light of open water): the gain is capped so it stays below ``headroom``, as a camera's
+    highlight protection does. The gain is limited to ``gain_range`` (shutter and ISO have finite range).
+    """
+    luma = float(np.dot(LUMA_WEIGHTS, np.asarray(expected_linear, dtype=np.float64)))
+    gain = target / max(luma, 1e-6)
+    if brightest_linear is not None:
+        gain = min(gain, headroom / max(float(np.max(brightest_linear)), 1e-6))
+    return float(np.clip(gain, *gain_range))
 
 
 def add_sensor_noise(

@@ -8,8 +8,11 @@ with the shape of the median Sea-thru fit over 107 real photo sets (0.61/0.155/0
 type's figures (attenuation level, range decay, backscatter, veiling-light colour and brightness,
 illumination) so that the draws over all types span the real-photo fits' 10th-90th percentiles.
 
-One draw describes one water body: draw once per sequence or per image pair and reuse it, so both views
-of a pair see the same water at the same 3D point.
+One draw describes one water body *and the camera's locked exposure in it*: draw once per sequence or
+per image pair and reuse it, so both views of a pair see the same water at the same 3D point. The
+exposure is metered once, from the scene brightness expected at a nominal range (a camera that
+auto-exposes at the start of the dive and then locks), and folded into ``W`` and ``B_inf``: the stored
+fields are those of the image actually recorded, so Eq. 1 and Eq. 6 hold for them as they are.
 """
 from __future__ import annotations
 
@@ -19,7 +22,7 @@ import numpy as np
 
 from marvo.errors import MarvoError
 from marvo.physics.formation import revised_formation
-from marvo.physics.sensor import add_sensor_noise, linear_to_srgb, srgb_to_linear
+from marvo.physics.sensor import add_sensor_noise, exposure_gain, linear_to_srgb, srgb_to_linear
 
 #: Jerlov attenuation (1/m, RGB) = -ln(per-metre transmittance), UWCNN's table.
 JERLOV_TYPES: dict[str, np.ndarray] = {
@@ -73,8 +76,23 @@ _LEVEL_CHANNEL_SIGMA = np.array([0.55, 0.12, 0.12])
 # wide but capped at RED_BACKSCATTER_CAP x green, since a red rate far above green turns mid-range haze
 # orange, which no water does.
 _BETA_B_GREEN = {"I": 0.015, "IA": 0.018, "IB": 0.022, "II": 0.03, "III": 0.045,
-                 "1C": 0.05, "3C": 0.09, "5C": 0.17, "7C": 0.3, "9C": 0.5}
+                 "1C": 0.05, "3C": 0.09, "5C": 0.17, "7C": 0.3, "9C": 0.56}
 RED_BACKSCATTER_CAP = 3.5
+#: log-normal spread of the backscatter level around a type's figure, truncated at 2 sigma: a wider
+#: tail (sigma 0.9 gave 7C draws of 1.5-2.3 1/m) lies beyond the real fits' p90 of 0.4-0.6 1/m
+BETA_B_SIGMA = 0.5
+
+#: Veiling light relative to a white diffuser under the same light, drawn log-uniformly in this range.
+#: A down-looking camera sees upwelling light, whose ratio to a white surface is the irradiance
+#: reflectance of deep water, R ~ 0.33 b_b / a (Gordon et al. 1975): 0.01-0.05 in clear ocean, up to
+#: ~0.15 in turbid water; horizontal views see more. The range covers both, not near-white.
+VEILING_RATIO_RANGE = (0.03, 0.2)
+#: Mean linear albedo of the scene the exposure is metered on (sand and rubble of the simulator, and a
+#: typical RGB-D photograph, average 0.3-0.4).
+SCENE_ALBEDO = 0.35
+#: Range (m) the exposure is metered at unless the caller knows better: a down-looking AUV camera at
+#: 3 m altitude, whose rays are ~1.1 times the altitude on average.
+NOMINAL_RANGE_M = 3.3
 
 # Veiling-light hue per type (linear RGB, brightest channel 1): blue-green open ocean, green coastal,
 # green-brown turbid; scaled by a drawn brightness.
@@ -100,6 +118,7 @@ class WaterParams:
         beta_B: ``(3,)`` backscatter coefficient (1/m).
         B_inf: ``(3,)`` veiling light, linear RGB in [0, 1].
         W: ``(3,)`` illumination gain on the scene radiance.
+        exposure: the camera's gain, already folded into ``W`` and ``B_inf`` (1: not exposed).
     """
 
     type_name: str
@@ -107,6 +126,7 @@ class WaterParams:
     beta_B: np.ndarray
     B_inf: np.ndarray
     W: np.ndarray
+    exposure: float = 1.0
 
     def beta_D(self, rng: np.ndarray | float) -> np.ndarray:
         """Direct-signal attenuation (1/m) at range ``rng`` (metres, any shape ``S``) -> ``S + (3,)``."""
@@ -127,8 +147,18 @@ class WaterParams:
         return self.beta_D(rng)
 
 
-def sample_water(rng: np.random.Generator, water_type: str | None = None) -> WaterParams:
-    """Draw one water body around a Jerlov type's figures (``None``: draw the type uniformly first)."""
+def _truncated_normal(rng: np.random.Generator, sigma: float, bound: float = 2.0) -> float:
+    """One normal draw of std ``sigma`` redrawn until within ``bound`` sigma (P(redraw) = 4.6%)."""
+    while True:
+        x = rng.normal(0.0, 1.0)
+        if abs(x) <= bound:
+            return sigma * x
+
+
+def sample_water(rng: np.random.Generator, water_type: str | None = None,
+                 nominal_range_m: float | None = NOMINAL_RANGE_M) -> WaterParams:
+    """Draw one water body around a Jerlov type's figures (``None``: draw the type uniformly first),
+    with the camera exposure metered at ``nominal_range_m`` (``expose``; None: unexposed, gain 1)."""
     if water_type is None:
         water_type = list(JERLOV_TYPES)[int(rng.integers(len(JERLOV_TYPES)))]
     water_type = canonical_type(water_type)
@@ -138,13 +168,38 @@ def sample_water(rng: np.random.Generator, water_type: str | None = None) -> Wat
     shape_at_ref = a * np.exp(decay * REFERENCE_RANGE_M) + c
     coeffs = np.stack([a * level / shape_at_ref, decay, c * level / shape_at_ref, np.zeros(3)], axis=1)
 
-    scattering = _BETA_B_GREEN[water_type] * np.exp(rng.normal(0.0, 0.9))
+    scattering = _BETA_B_GREEN[water_type] * np.exp(_truncated_normal(rng, BETA_B_SIGMA))
     red_ratio = min(RED_BACKSCATTER_CAP, float(np.exp(rng.normal(0.0, 3.5))))
     beta_B = scattering * np.array([red_ratio, 1.0, 1.1 * np.exp(rng.normal(0.0, 0.15))])
     hue = np.asarray(_B_INF_HUE[water_type]) * np.exp(rng.normal(0.0, 0.08, 3))
-    B_inf = np.clip(rng.uniform(0.2, 1.2) * hue, 0.0, 1.0)
     W = rng.uniform(0.75, 1.1) * np.exp(rng.normal(0.0, 0.05, 3))
-    return WaterParams(water_type, coeffs, np.clip(beta_B, 1e-5, 5.0), B_inf, W)  # Sea-thru's bound 5
+    # the veiling light scales with the same downwelling light as W does
+    ratio = np.exp(rng.uniform(*np.log(VEILING_RATIO_RANGE)))
+    B_inf = np.clip(ratio * hue * W.mean(), 0.0, 1.0)
+    water = WaterParams(water_type, coeffs, np.clip(beta_B, 1e-5, 5.0), B_inf, W)  # Sea-thru's bound 5
+    return water if nominal_range_m is None else expose(water, nominal_range_m)
+
+
+def expected_radiance(water: WaterParams, range_m: float, albedo: float = SCENE_ALBEDO) -> np.ndarray:
+    """Mean linear RGB ``(3,)`` Eq. 1 gives for a grey scene of ``albedo`` at ``range_m`` metres."""
+    z = float(range_m)
+    direct = albedo * water.W * np.exp(-water.beta_D(z) * z)
+    return direct + water.B_inf * (1.0 - np.exp(-water.beta_B * z))
+
+
+def expose(water: WaterParams, nominal_range_m: float = NOMINAL_RANGE_M, albedo: float = SCENE_ALBEDO) -> WaterParams:
+    """The water as recorded by a camera metered on a grey scene at ``nominal_range_m`` (then locked).
+
+    The gain ``g`` (``sensor.exposure_gain``) brings the expected frame to middle grey, capped so the
+    veiling light (open water) stays below 0.9; it scales ``W`` and ``B_inf``, so the returned fields
+    are the ones of the recorded image (``B_inf`` is the veiling light as seen) and ``exposure`` is the
+    total gain from the physical draw. Exposing an exposed water re-meters it.
+    """
+    if not np.isfinite(nominal_range_m) or nominal_range_m <= 0:
+        raise MarvoError(f"expose: nominal range {nominal_range_m} m must be positive, e.g. the survey altitude")
+    gain = exposure_gain(expected_radiance(water, nominal_range_m, albedo), brightest_linear=water.B_inf)
+    return WaterParams(water.type_name, water.beta_D_coeffs, water.beta_B, water.B_inf * gain, water.W * gain,
+                       water.exposure * gain)
 
 
 def canonical_type(name: str) -> str:

@@ -94,9 +94,9 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
     rig = CameraRig(camera, width, height, float(rate))
     seconds = float(seconds)
     streams = _streams(seed)
-    water_params = sample_water(streams["water"], water)
     scene = Seafloor(seed)
     traj = make_trajectory(trajectory, scene, seconds, seed, camera)
+    water_params = _metered_water(sample_water(streams["water"], water, nominal_range_m=None), scene, traj, rig)
     imu_noise = ImuNoise()
     baro = PressureSensor()
     offset_pa = float(streams["pressure"].uniform(-baro.max_offset_pa, baro.max_offset_pa))
@@ -118,6 +118,19 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
                              {"beta": view["beta"], "B_inf": view["B_inf"], "range": view["range"]})
     _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa, scene)
     return 0
+
+
+def _metered_water(water, scene: Seafloor, traj, rig: CameraRig):
+    """The water with the camera's exposure locked at the start of the dive: metered on the median
+    range of the first frame (a camera that auto-exposes at the bottom, then holds it), so frames sit
+    near middle grey whatever the altitude, and a brighter or darker stretch later shows as such."""
+    from marvo.physics.water import NOMINAL_RANGE_M, expose
+    from marvo.sim.render import cast_view
+
+    T_WC = body_to_world(traj.state(np.array([0.0])))[0] @ rig.T_BS
+    ranges = cast_view(scene, T_WC, rig.K, rig.width, rig.height)["range"]
+    seen = ranges[np.isfinite(ranges)]
+    return expose(water, float(np.median(seen)) if seen.size else NOMINAL_RANGE_M)
 
 
 def _write_inertial(writer, traj, noise: ImuNoise, rng: np.random.Generator, seconds: float) -> None:
@@ -147,7 +160,7 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
                        "rest_s": traj.rest_s, "ramp_s": traj.ramp_s},
         "water": {"type": water.type_name, "beta_D_coeffs": np.asarray(water.beta_D_coeffs).tolist(),
                   "beta_B": np.asarray(water.beta_B).tolist(), "B_inf": np.asarray(water.B_inf).tolist(),
-                  "W": np.asarray(water.W).tolist()},
+                  "W": np.asarray(water.W).tolist(), "exposure": float(water.exposure)},
         "truth": {"pressure_offset_pa": offset_pa},
     }
     atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))

@@ -1,8 +1,13 @@
-"""Seafloor albedo detail from real texture photographs, at several scales.
+"""Seafloor albedo detail from real texture photographs and a grain texture, at several scales.
 
 The photographs are those inside scikit-image's wheel (``gravel``, ``grass``, ``brick``; BSD licence, no
 download). Each is mirror-tiled into a seamless 1024x1024 period, normalised to mean 1 (a multiplier on
 the baked coarse albedo) and kept as a small mip pyramid so distant ground is not aliased.
+
+Below the 2.5 cm grid of the baked albedo, every surface, bare sand included, carries ``grain``: a
+synthetic periodic texture of 1-5 cm speckle (sand grain clumps, shell grit, small stones), as real
+seabed photographs show even on open sand. It is generated once from a fixed seed, band-limited in
+Fourier space so it tiles seamlessly.
 """
 from __future__ import annotations
 
@@ -20,19 +25,50 @@ DETAIL_LAYERS: tuple[tuple[str, float, float], ...] = (
 #: a second, coarser gravel layer mixed into every textured surface (multi-scale detail)
 COARSE_GRAVEL_PERIOD_M = 7.9
 MIP_LEVELS = 6
+#: the grain texture's period (m): 2 mm texels, so its 1-5 cm speckle survives the mip levels of 1-2 cm pixels
+GRAIN_PERIOD_M = 2.048
+#: contrast (std of the log-multiplier at full resolution) of the grain on bare sand and, added, on textured surfaces
+SAND_GRAIN_CONTRAST = 0.22
+TEXTURED_GRAIN_CONTRAST = 0.15
+# speckle components of the grain: (Gaussian sigma in texels of 2 mm, weight); 2-10 texels = 0.4-2 cm radius
+_GRAIN_BANDS = ((2.0, 0.45), (4.0, 0.6), (9.0, 0.55))
+_GRAIN_SEED = 20261213
+
+
+def grain_image(size: int = 1024) -> np.ndarray:
+    """The seamless grain texture ``(size, size)`` float32, mean 1: log-normal 1-5 cm speckle plus sparse
+    bright shell fragments and dark small stones. Periodic because it is filtered in Fourier space."""
+    rng = np.random.default_rng(_GRAIN_SEED)
+    f = np.fft.fftfreq(size)
+    f2 = f[:, None] ** 2 + f[None, :] ** 2
+    field = np.zeros((size, size))
+    for sigma, weight in _GRAIN_BANDS:
+        band = np.fft.ifft2(np.fft.fft2(rng.standard_normal((size, size))) * np.exp(-2.0 * np.pi**2 * sigma**2 * f2)).real
+        field += weight * band / band.std()
+    # shells and pebbles: sparse points, blurred to 0.5-1 cm blobs, bright and dark
+    spots = (rng.random((size, size)) < 0.0015).astype(float) - (rng.random((size, size)) < 0.0015)
+    spots = np.fft.ifft2(np.fft.fft2(spots) * np.exp(-2.0 * np.pi**2 * 2.5**2 * f2)).real
+    field = field / field.std() + 1.2 * spots / spots.std()
+    field /= field.std()
+    grain = np.exp(field - field.mean())
+    return (grain / grain.mean()).astype(np.float32)
 
 
 @functools.lru_cache(maxsize=None)
 def detail_pyramid(name: str) -> tuple[np.ndarray, ...]:
-    """Mip pyramid of one photograph: seamless (mirror-tiled), mean 1, float32, level 0 is 1024x1024."""
-    import skimage.data
+    """Mip pyramid of one photograph (or ``"grain"``): seamless (mirror-tiled), mean 1, float32, level 0
+    is 1024x1024."""
+    if name == "grain":
+        seamless = grain_image()
+    else:
+        import skimage.data
 
-    photo = getattr(skimage.data, name)()
-    if photo.ndim == 3:
-        photo = cv2.cvtColor(photo[..., :3], cv2.COLOR_RGB2GRAY)
-    gray = photo.astype(np.float32) / 255.0
-    seamless = np.block([[gray, gray[:, ::-1]], [gray[::-1, :], gray[::-1, ::-1]]])
-    seamless /= seamless.mean()
+        photo = getattr(skimage.data, name)()
+        if photo.ndim == 3:
+            photo = cv2.cvtColor(photo[..., :3], cv2.COLOR_RGB2GRAY)
+        gray = photo.astype(np.float32) / 255.0
+        seamless = np.block([[gray, gray[:, ::-1]], [gray[::-1, :], gray[::-1, ::-1]]])
+        seamless /= seamless.mean()
     levels = [seamless]
     for _ in range(MIP_LEVELS - 1):
         levels.append(cv2.pyrDown(levels[-1], borderType=cv2.BORDER_WRAP))
@@ -91,16 +127,19 @@ def detail_multiplier(weights: np.ndarray, x: np.ndarray, y: np.ndarray, footpri
     """Per-point albedo multiplier from the baked layer weights ``(N, len(DETAIL_LAYERS))`` in [0, 1],
     at world points ``origin + (x, y)``.
 
-    Where all weights are 0 (bare sand) the multiplier is 1: those stretches keep only the faint coarse
-    albedo variation, the low texture real sand has.
+    Where all weights are 0 (bare sand) only the grain remains: those stretches have less contrast than
+    rocks but are not flat, as real sand is not.
     """
-    out = np.ones(x.shape, dtype=np.float32)
     textured = weights.sum(axis=1)
+    # the grain multiplies (a log-contrast) so it never turns albedo negative
+    grain = np.log(sample_layer("grain", GRAIN_PERIOD_M, 0.7, x, y, footprint_m, origin))
+    out = np.exp((SAND_GRAIN_CONTRAST + TEXTURED_GRAIN_CONTRAST * np.minimum(textured, 1.0)) * grain)
+    out = out.astype(np.float32)
     coarse = sample_layer("gravel", COARSE_GRAVEL_PERIOD_M, 2.2, x, y, footprint_m, origin)
-    out += 0.35 * textured * (coarse - 1.0)
+    out *= 1.0 + 0.35 * textured * (coarse - 1.0)
     for k, (name, period, angle) in enumerate(DETAIL_LAYERS):
         w = weights[:, k]
         if not np.any(w > 0.0):
             continue
-        out += w * (sample_layer(name, period, angle, x, y, footprint_m, origin) - 1.0)
+        out *= 1.0 + w * (sample_layer(name, period, angle, x, y, footprint_m, origin) - 1.0)
     return np.clip(out, 0.05, 3.0)

@@ -1,0 +1,62 @@
+"""Image realism of the renders against the real-photo targets (docs/simulator.md, "Realism").
+
+Local contrast is the std of (gray - GaussianBlur(gray, sigma 4 px)) in 8-bit levels, the measure
+behind the EUVP table. The targets are set for 320x240 frames with fx = 240 at 3 m altitude (1.25 cm
+pixels); here the centre 160x120 of such a frame is rendered (fx kept at 240): the same pixel footprint,
+a quarter of the work. Scaling fx down instead would double the footprint and average out the 1-5 cm
+grain the targets are about.
+"""
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from marvo.physics.water import sample_water, water_group
+from marvo.sim.render import cast_view, shade_view, through_water
+from marvo.sim.scene import Seafloor
+
+torch.set_num_threads(1)
+WIDTH, HEIGHT, FOCAL = 160, 120, 240.0
+K = np.array([[FOCAL, 0.0, WIDTH / 2], [0.0, FOCAL, HEIGHT / 2], [0.0, 0.0, 1.0]])
+# docs/simulator.md targets at 3 m altitude: p50 local contrast per water group, and in air
+TARGET = {"air": 12.0, "clear": 8.0, "coastal": 5.0, "turbid": 2.5}
+
+
+def local_contrast(rgb: np.ndarray) -> float:
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
+    return float((gray - cv2.GaussianBlur(gray, (0, 0), 4.0)).std())
+
+
+@pytest.fixture(scope="module")
+def views():
+    scene = Seafloor(0)
+    out = []
+    for x, y in ((-30.0, -20.0), (-10.0, 20.0), (10.0, 0.0), (30.0, -10.0)):
+        ground = float(scene.height_at(np.array([x]), np.array([y]))[0])
+        T = np.eye(4)
+        T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down
+        T[:3, 3] = [x, y, ground + 3.0]
+        geo = cast_view(scene, T, K, WIDTH, HEIGHT)
+        out.append((geo, shade_view(geo, K)))
+    return out
+
+
+def test_sand_and_rocks_have_grain_scale_contrast_in_air(views):
+    contrast = [local_contrast(through_water(geo, radiance)["rgb"]) for geo, radiance in views]
+    assert min(contrast) > 0.7 * TARGET["air"] and np.median(contrast) >= TARGET["air"]
+
+
+def test_underwater_frames_keep_contrast_and_sit_near_middle_grey(views):
+    rng = np.random.default_rng(3)
+    contrast = {"clear": [], "coastal": [], "turbid": []}
+    for name in ("I", "II", "1C", "5C", "7C", "9C"):
+        for _ in range(2):
+            water = sample_water(rng, name)
+            for geo, radiance in views:
+                rgb = through_water(geo, radiance, water, rng)["rgb"]
+                assert rgb.mean(axis=(0, 1)).max() <= 0.7 * 255  # locked exposure: never near saturation
+                assert 0.2 * 255 < rgb.mean() < 0.6 * 255
+                contrast[water_group(name)].append(local_contrast(rgb))
+    for group, values in contrast.items():
+        assert np.median(values) >= TARGET[group], (group, np.round(values, 1))
+    assert np.median(contrast["clear"]) > np.median(contrast["coastal"]) > np.median(contrast["turbid"])
