@@ -21,6 +21,7 @@ Conventions (docs/pgo.md has the details):
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
@@ -54,8 +55,27 @@ _TORO_ORDER = "toro"  # I11 I12 I22 I33 I13 I23
 _G2O_ORDER = "g2o"  # I11 I12 I13 I22 I23 I33
 
 
+class _GraphSizes:
+    """Sizes and copies shared by the 2D and 3D graphs."""
+
+    poses: np.ndarray
+    edges: np.ndarray
+
+    @property
+    def num_poses(self) -> int:
+        return int(self.poses.shape[0])
+
+    @property
+    def num_edges(self) -> int:
+        return int(self.edges.shape[0])
+
+    def with_poses(self, poses: np.ndarray):
+        """The same graph with other pose estimates."""
+        return dataclasses.replace(self, poses=np.asarray(poses, float).copy())
+
+
 @dataclass
-class PoseGraph2D:
+class PoseGraph2D(_GraphSizes):
     """A planar pose graph.
 
     ids (N,) int64 vertex ids as in the file; poses (N, 3) ``x, y, theta``; edges (M, 2) int64 indices
@@ -73,22 +93,10 @@ class PoseGraph2D:
     source: str = "<memory>"
     toro_info_order: str | None = None
 
-    @property
-    def num_poses(self) -> int:
-        return int(self.poses.shape[0])
-
-    @property
-    def num_edges(self) -> int:
-        return int(self.edges.shape[0])
-
-    def with_poses(self, poses: np.ndarray) -> "PoseGraph2D":
-        """The same graph with other pose estimates."""
-        return PoseGraph2D(self.ids, np.asarray(poses, float).copy(), self.edges, self.measurements,
-                           self.information, self.equivalences, self.fixed, self.source, self.toro_info_order)
 
 
 @dataclass
-class PoseGraph3D:
+class PoseGraph3D(_GraphSizes):
     """A pose graph in SE(3).
 
     ids (N,); poses (N, 7) ``x, y, z, qx, qy, qz, qw``; edges (M, 2) indices; measurements (M, 7);
@@ -103,18 +111,6 @@ class PoseGraph3D:
     fixed: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     source: str = "<memory>"
 
-    @property
-    def num_poses(self) -> int:
-        return int(self.poses.shape[0])
-
-    @property
-    def num_edges(self) -> int:
-        return int(self.edges.shape[0])
-
-    def with_poses(self, poses: np.ndarray) -> "PoseGraph3D":
-        """The same graph with other pose estimates."""
-        return PoseGraph3D(self.ids, np.asarray(poses, float).copy(), self.edges, self.measurements,
-                           self.information, self.fixed, self.source)
 
 
 def _upper_to_matrix(values: np.ndarray, n: int) -> np.ndarray:
