@@ -46,9 +46,21 @@ def test_detail_photographs_are_seamless_with_mean_one():
         np.testing.assert_allclose(sample_periodic(level0, u, v), sample_periodic(level0, u + 1024, v - 2048), rtol=1e-6)
 
 
-def test_bare_sand_has_no_detail():
-    x = np.linspace(0, 3, 100).astype(np.float32)
-    weights = np.zeros((100, len(DETAIL_LAYERS)), np.float32)
-    assert np.all(detail_multiplier(weights, x, x, 0.005) == 1.0)
-    weights[:, 0] = 1.0
-    assert detail_multiplier(weights, x, x, 0.005).std() > 0.05
+def test_grain_texture_is_seamless_with_mean_one():
+    level0 = detail_pyramid("grain")[0]
+    assert level0.shape == (1024, 1024) and abs(level0.mean() - 1.0) < 1e-3 and level0.min() > 0
+    # periodic by construction (Fourier-filtered): the wrap-around step is no larger than an inner step
+    assert np.abs(level0[0] - level0[-1]).mean() < 1.5 * np.abs(level0[1] - level0[0]).mean()
+    assert np.abs(level0[:, 0] - level0[:, -1]).mean() < 1.5 * np.abs(level0[:, 1] - level0[:, 0]).mean()
+
+
+def test_bare_sand_has_grain_but_less_contrast_than_rocks():
+    rng = np.random.default_rng(0)
+    x, y = (rng.uniform(0, 3, 4000).astype(np.float32) for _ in range(2))
+    weights = np.zeros((x.size, len(DETAIL_LAYERS)), np.float32)
+    sand = np.log(detail_multiplier(weights, x, y, 0.0125))
+    weights[:, 0] = 0.9  # gravel on rocks, as the scene paints them
+    rock = np.log(detail_multiplier(weights, x, y, 0.0125))
+    assert 0.08 < sand.std() < rock.std()
+    again = np.log(detail_multiplier(np.zeros_like(weights), x, y, 0.0125))
+    np.testing.assert_array_equal(sand, again)  # a pure function of the ground point
