@@ -6,13 +6,13 @@ pixels); here the centre 160x120 of such a frame is rendered (fx kept at 240): t
 a quarter of the work. Scaling fx down instead would double the footprint and average out the 1-5 cm
 grain the targets are about.
 """
-import cv2
 import numpy as np
 import pytest
 import torch
 
 from marvo.physics.water import sample_water, water_group
-from marvo.sim.render import cast_view, shade_view, through_water
+from marvo.sim.realism import down_views, local_contrast
+from marvo.sim.render import through_water
 from marvo.sim.scene import Seafloor
 
 torch.set_num_threads(1)
@@ -22,23 +22,10 @@ K = np.array([[FOCAL, 0.0, WIDTH / 2], [0.0, FOCAL, HEIGHT / 2], [0.0, 0.0, 1.0]
 TARGET = {"air": 12.0, "clear": 8.0, "coastal": 5.0, "turbid": 2.5}
 
 
-def local_contrast(rgb: np.ndarray) -> float:
-    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float64)
-    return float((gray - cv2.GaussianBlur(gray, (0, 0), 4.0)).std())
-
-
 @pytest.fixture(scope="module")
 def views():
-    scene = Seafloor(0)
-    out = []
-    for x, y in ((-30.0, -20.0), (-10.0, 20.0), (10.0, 0.0), (30.0, -10.0)):
-        ground = float(scene.height_at(np.array([x]), np.array([y]))[0])
-        T = np.eye(4)
-        T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # looking straight down
-        T[:3, 3] = [x, y, ground + 3.0]
-        geo = cast_view(scene, T, K, WIDTH, HEIGHT)
-        out.append((geo, shade_view(geo, K)))
-    return out
+    places = ((-30.0, -20.0), (-10.0, 20.0), (10.0, 0.0), (30.0, -10.0))
+    return down_views(Seafloor(0), places, K, WIDTH, HEIGHT, 3.0)
 
 
 def test_sand_and_rocks_have_grain_scale_contrast_in_air(views):
