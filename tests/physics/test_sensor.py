@@ -20,3 +20,13 @@ def test_noise_is_unbiased_with_the_documented_variance():
     assert noisy.mean() == pytest.approx(level, abs=3e-4)
     assert noisy.std() == pytest.approx(expected_std, rel=0.03)
     assert noisy.min() >= 0 and noisy.max() <= 1
+
+
+def test_exposure_gain_meters_to_middle_grey_and_protects_highlights():
+    from marvo.physics.sensor import LUMA_WEIGHTS, MIDDLE_GREY, exposure_gain
+
+    scene = np.array([0.05, 0.08, 0.06])
+    gain = exposure_gain(scene)
+    np.testing.assert_allclose(gain * np.dot(LUMA_WEIGHTS, scene), MIDDLE_GREY)
+    assert exposure_gain(scene, brightest_linear=np.array([0.1, 0.45, 0.3])) == pytest.approx(0.9 / 0.45)
+    assert exposure_gain(np.zeros(3)) == 20.0  # a black scene: the longest exposure, not infinity
