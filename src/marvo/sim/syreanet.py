@@ -220,6 +220,7 @@ def water_yaml(params: WaterParams, seed: int) -> str:
         "beta_B": params.beta_B.round(6).tolist(),
         "B_inf": params.B_inf.round(6).tolist(),
         "W": params.W.round(6).tolist(),
+        "exposure": round(float(params.exposure), 6),  # already folded into W and B_inf
     }
     return yaml.safe_dump(doc, sort_keys=False)
 
