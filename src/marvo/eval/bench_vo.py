@@ -60,7 +60,13 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
     for name, kwargs in _marvo_variants(quick):
         out = work / name.replace(" ", "_")
         s = run_sequence(seq, out, progress=False, **kwargs)
-        sim3 = evaluate_files(out / "trajectory.tum", seq, "sim3")
+        try:
+            sim3 = evaluate_files(out / "trajectory.tum", seq, "sim3")
+        except MarvoError as err:
+            # one failed method must not sink the table: it shows as n/a with the reason logged
+            log.warning("%s on %s: not evaluated: %s", name, seq, err)
+            rows.append(_failed_row(name, s.get("real_time_factor"), s.get("matcher")))
+            continue
         rows.append({"method": name, "ate_sim3_m": sim3["ate_sim3_m"], "ate_se3_m": sim3["ate_se3_m"],
                      "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
                      "path_m": sim3["path_length_m"], "vertical_rmse_m": sim3["vertical_rmse_m"],
@@ -72,12 +78,22 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
         baselines.append(("ORB-SLAM3 mono", lambda o: run_orbslam3(seq, o, vocabulary)))
     for name, fn in baselines:
         tum = work / (name.split()[0] + ".tum")
-        info = fn(tum)
-        m = evaluate_files(tum, seq, "sim3")
+        try:
+            info = fn(tum)
+            m = evaluate_files(tum, seq, "sim3")
+        except MarvoError as err:
+            log.warning("%s on %s: not evaluated: %s", name, seq, err)
+            rows.append(_failed_row(name, None, "orb"))
+            continue
         rows.append({"method": name, "ate_sim3_m": m["ate_sim3_m"], "ate_se3_m": None, "rpe_deg_per_m": m["rpe_rot_deg_per_m"],
                      "drift_pct": m["drift_pct"], "path_m": m["path_length_m"], "vertical_rmse_m": None,
                      "rtf": info["real_time_factor"], "backend_p95_ms": None, "matcher": "orb"})
     return rows
+
+
+def _failed_row(name: str, rtf, matcher) -> dict:
+    return {"method": name, "ate_sim3_m": None, "ate_se3_m": None, "rpe_deg_per_m": None, "drift_pct": None,
+            "path_m": None, "vertical_rmse_m": None, "rtf": rtf, "backend_p95_ms": None, "matcher": matcher}
 
 
 def _fmt(v, spec=".3f"):

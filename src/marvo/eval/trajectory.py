@@ -113,8 +113,8 @@ def evaluate(est_t: np.ndarray, est_T: np.ndarray, gt_t: np.ndarray, gt_T: np.nd
         except Exception as err:  # evo's GeometryException: the positions span no volume to align
             if type(err).__name__ != "GeometryException":
                 raise
-            raise MarvoError(f"the ground truth barely moves over the estimate's {int(inside.sum())} poses ({err}); "
-                             "alignment needs motion: evaluate a longer stretch") from err
+            raise MarvoError(f"the estimate or the ground truth spans no volume over {int(inside.sum())} poses ({err}); "
+                             "alignment needs motion in both: check the estimate, or evaluate a longer stretch") from err
         ape = metrics.APE(metrics.PoseRelation.translation_part)
         ape.process_data((ref, e))
         out[f"ate_{name}_m"] = float(ape.get_statistic(metrics.StatisticsType.rmse))
