@@ -102,7 +102,10 @@ def evaluate_pair(matcher, pair) -> dict:
     K = pair["K"].astype(np.float64)
     T = pair["T_0to1"].astype(np.float64)
     n = len(res["keypoints0"])
-    est = estimate_relative_pose(res["keypoints0"], res["keypoints1"], K, K, thresh_px=0.5)
+    try:
+        est = estimate_relative_pose(res["keypoints0"], res["keypoints1"], K, K, thresh_px=0.5)
+    except cv2.error:  # OpenCV's 5-point solver asserts on degenerate sets (e.g. all matches collinear)
+        est = None
     if est is None:
         return {"matches": n, "inlier_ratio": 0.0, "error": float("inf")}
     err_R, err_t = relative_pose_error(T[:3, :3], T[:3, 3], est.R, est.t)
