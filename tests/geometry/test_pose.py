@@ -55,3 +55,13 @@ def test_pose_auc_hand_computed():
     # failures count as infinite error
     assert pose_auc([np.inf, np.inf], (5, 10, 20)) == [0.0, 0.0, 0.0]
     assert pose_auc([], (5,)) == [0.0]
+
+
+def test_motionless_or_degenerate_matches_return_none_not_an_exception():
+    K = intrinsics_matrix(400, 400, 160, 120)
+    same = np.tile([[100.0, 80.0]], (50, 1))
+    assert estimate_relative_pose(same, same, K, K) is None
+    rng = np.random.default_rng(1)
+    pts = rng.uniform(0, 300, (50, 2))
+    est = estimate_relative_pose(pts, pts.copy(), K, K)  # zero baseline: no direction to recover
+    assert est is None or est.num_inliers >= 5

@@ -45,14 +45,19 @@ def estimate_relative_pose(
     n0 = (kpts0 - K0[[0, 1], [2, 2]][None]) / K0[[0, 1], [0, 1]][None]
     n1 = (kpts1 - K1[[0, 1], [2, 2]][None]) / K1[[0, 1], [0, 1]][None]
     f_mean = np.mean([abs(K0[0, 0]), abs(K1[1, 1]), abs(K0[0, 0]), abs(K1[1, 1])])
-    E, mask = cv2.findEssentialMat(n0, n1, np.eye(3), method=cv2.RANSAC, prob=conf, threshold=thresh_px / f_mean)
-    if E is None or mask is None:
+    try:
+        E, mask = cv2.findEssentialMat(n0, n1, np.eye(3), method=cv2.RANSAC, prob=conf,
+                                       threshold=thresh_px / f_mean)
+        if E is None or mask is None or E.shape[0] < 3:
+            return None
+        best = None
+        for Ei in np.split(E[: 3 * (len(E) // 3)], len(E) // 3):
+            n, R, t, m = cv2.recoverPose(Ei, n0, n1, np.eye(3), 1e9, mask=mask.copy())
+            if best is None or n > best[0]:
+                best = (n, R, t.ravel(), m.ravel() > 0)
+    except cv2.error:
+        # degenerate input (all matches identical, a motionless camera): no essential matrix exists
         return None
-    best = None
-    for Ei in np.split(E, len(E) // 3):
-        n, R, t, m = cv2.recoverPose(Ei, n0, n1, np.eye(3), 1e9, mask=mask.copy())
-        if best is None or n > best[0]:
-            best = (n, R, t.ravel(), m.ravel() > 0)
     n, R, t, inl = best
     if n < min_matches:
         return None
