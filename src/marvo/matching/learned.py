@@ -30,6 +30,9 @@ class LearnedMatcher(Matcher):
     def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None):
         """``resolution`` (W, H) overrides the preset's working size (the weights run at any size)."""
         self.model = model.eval()
+        # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
+        # slower (measured: 5.8 s vs 0.29 s per 320x240 pair); flushing them to zero does not change matches
+        torch.set_flush_denormal(True)
         if threshold is not None:
             self.model.coarse_matching.thr = float(threshold)
         self.size = tuple(resolution or model.conf["image_size"])
