@@ -97,3 +97,13 @@ def test_simulator_pairs_overlap_and_carry_every_field():
     assert 0.0 <= p["image0"].min() and p["image0"].max() <= 1.0
     assert p["beta0"].shape == (72, 96, 3) and (p["range0"] > 0).all() and p["water"] == "3C"
     assert overlap_fraction(p["depth0"], p["depth1"], p["T_0to1"], p["K"]) >= 0.2
+
+
+def test_degenerate_matches_count_as_a_failed_pose(kinect_pair):
+    class Collinear:
+        def match(self, a, b):
+            k = np.stack([np.linspace(10, 100, 30), np.full(30, 50.0)], 1).astype(np.float32)
+            return {"keypoints0": k, "keypoints1": k + 1.0, "confidence": np.ones(30, np.float32)}
+
+    r = evaluate_pair(Collinear(), kinect_pair)
+    assert r["matches"] == 30 and r["error"] > 5.0  # no crash, and no false success

@@ -233,6 +233,9 @@ def markdown_section(results: dict, command: str) -> str:
     for name, e in ms.items():
         lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['matches']:.0f} / {e['splits'][s]['inlier_ratio']:.2f}"
                                                    for s in splits) + " |")
+    targets = target_lines(results)
+    if targets:
+        lines += ["", "Targets of issue 3, read off the tables above (ties, e.g. 0.0 vs 0.0, count as not beaten):", ""] + targets
     if results.get("presets"):
         lines += ["", "Architecture cost of each preset at its working size (`marvo` with PARA, random weights):", "",
                   "| preset | size | params | s/pair wall (CPU) |", "|---|---|---|---|"]
@@ -241,6 +244,36 @@ def markdown_section(results: dict, command: str) -> str:
     for name, why in results.get("missing", {}).items():
         lines += ["", f"Not run: `{name}`: {why}"]
     return "\n".join(lines) + "\n"
+
+
+def target_lines(results: dict) -> list[str]:
+    """The issue's targets, each stated as met or missed with the numbers behind it."""
+    ms = results["matchers"]
+    out = []
+
+    def auc5(name, split):
+        return ms[name]["splits"][split]["auc"][0]
+
+    if {"marvo", "loftr"} <= set(ms) and "sim-turbid" in ms["marvo"]["splits"]:
+        d = auc5("marvo", "sim-turbid") - auc5("loftr", "sim-turbid")
+        out.append(f"- marvo vs loftr (same budget), turbid AUC@5: {auc5('marvo', 'sim-turbid'):.1f} vs "
+                   f"{auc5('loftr', 'sim-turbid'):.1f} ({d:+.1f}; target +5): {'met' if d >= 5 else 'MISSED'}.")
+    if "marvo" in ms:
+        for base in ("orb", "sift", "xfeat"):
+            if base not in ms:
+                continue
+            worse = [sp for sp in ms["marvo"]["splits"] if auc5("marvo", sp) <= auc5(base, sp)]
+            verdict = "beats it on every split" if not worse else f"does not beat it on {', '.join(worse)}"
+            out.append(f"- marvo vs {base} (AUC@5): {verdict}.")
+    if {"marvo", "loftr"} <= set(ms):
+        p = ms["marvo"]["parameters"] / ms["loftr"]["parameters"] - 1
+        t = ms["marvo"]["seconds_320x240"]["cpu"] / ms["loftr"]["seconds_320x240"]["cpu"] - 1
+        out.append(f"- PARA adds {100 * p:.1f} % parameters (target < 5 %: {'met' if p < 0.05 else 'MISSED'}) and "
+                   f"{100 * t:+.1f} % CPU time at 320x240 (target < 10 %: {'met' if t < 0.10 else 'MISSED'}).")
+        c = ms["marvo"]["seconds_320x240"]["cpu"]
+        out.append(f"- marvo (small) at 320x240: {c:.3f} s CPU per pair on one thread (target <= 0.2 s on 2 cores: "
+                   f"{'met' if c <= 0.2 else 'MISSED on one thread'}); the `tiny` preset is the real-time option.")
+    return out
 
 
 def _t(t: dict) -> str:
