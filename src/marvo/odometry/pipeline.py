@@ -29,23 +29,19 @@ from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother
 
 log = logging.getLogger("marvo.odometry")
 
-DEFAULT_MATCHER = "marvo"
-FALLBACK_MATCHER = "sift"
+#: The odometry's default matcher is the one that tracks best in the measurements (docs/odometry.md):
+#: on the demo's 20 s 7C survey, ORB (on CLAHE frames) gave SE(3) ATE 1.2 % of the path, SIFT 16.9 %,
+#: and the shipped `marvo` weights (550 CPU training steps) 60 %. `--matcher marvo` runs the learned one.
+DEFAULT_MATCHER = "orb"
 #: rad/s: the gyro-bias prior when the dive starts moving (typical MEMS turn-on bias)
 MOVING_START_GYRO_BIAS_SIGMA = 0.01
 
 
 def load_matcher(name: str | None):
-    """The named matcher; by default ``marvo``, falling back to ``sift`` with a warning without weights."""
+    """The named matcher, or the odometry's default (``DEFAULT_MATCHER``)."""
     from marvo.matching import get_matcher
 
-    if name:
-        return get_matcher(name)
-    try:
-        return get_matcher(DEFAULT_MATCHER)
-    except MarvoError as err:
-        log.warning("matcher %r unavailable (%s); using %r", DEFAULT_MATCHER, err, FALLBACK_MATCHER)
-        return get_matcher(FALLBACK_MATCHER)
+    return get_matcher(name or DEFAULT_MATCHER)
 
 
 class _Faults:
