@@ -6,7 +6,6 @@ the verified loops. The SE(2) projection keeps x, y, yaw; roll, pitch and z are 
 """
 from __future__ import annotations
 
-import importlib
 import logging
 from pathlib import Path
 
@@ -107,18 +106,14 @@ def optimise_pose_graph(graph: PoseGraph3D, kf_T_cam: np.ndarray, kf_z: list | N
                         depth, method: str = "default", use_pgo_room: bool = True) -> tuple[np.ndarray, dict]:
     """Optimised keyframe camera poses (N,4,4) and what was done.
 
-    Uses ``marvo.pgo.optimize.optimize_pose_graph_3d`` (RL-PGO) when that room provides it; otherwise
+    With ``use_pgo_room`` the pgo room's ``optimize_pose_graph_3d`` (RL-PGO and its candidates); otherwise
     GTSAM Levenberg-Marquardt on the SE(3) graph, with the depth readings as unary factors so closing a
     loop cannot bend the depth profile the pressure sensor measured.
     """
-    optimise_3d = None
     if use_pgo_room:
-        try:
-            optimise_3d = getattr(importlib.import_module("marvo.pgo.optimize"), "optimize_pose_graph_3d")
-        except (ImportError, AttributeError):
-            optimise_3d = None
-    if optimise_3d is not None:
-        result = optimise_3d(graph, method)
+        from marvo.pgo.optimize import optimize_pose_graph_3d
+
+        result = optimize_pose_graph_3d(graph, method)
         poses = getattr(result, "poses", result)
         return np.array([_from7(p) for p in np.asarray(poses)]), {"method": f"marvo.pgo {method}"}
     from marvo.odometry.factors import depth_factor, huber
