@@ -41,6 +41,20 @@ def _poses_2d(values: gtsam.Values, n: int) -> np.ndarray:
     return out
 
 
+_OPTIMIZERS = {
+    "lm": (gtsam.LevenbergMarquardtOptimizer, gtsam.LevenbergMarquardtParams),
+    "gn": (gtsam.GaussNewtonOptimizer, gtsam.GaussNewtonParams),
+}
+
+
+def _optimize(kind: str, fg: gtsam.NonlinearFactorGraph, values: gtsam.Values, max_iterations: int) -> gtsam.Values:
+    """GTSAM's LM (``"lm"``) or Gauss-Newton (``"gn"``) on ``fg`` from ``values``."""
+    optimizer, params_type = _OPTIMIZERS[kind]
+    params = params_type()
+    params.setMaxIterations(max_iterations)
+    return optimizer(fg, values, params).optimize()
+
+
 def _with_prior_2d(fg: gtsam.NonlinearFactorGraph, pose0: np.ndarray) -> gtsam.NonlinearFactorGraph:
     g = gtsam.NonlinearFactorGraph(fg)
     g.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(*pose0), gtsam.noiseModel.Isotropic.Sigma(3, _PRIOR_SIGMA)))
@@ -56,21 +70,15 @@ def chi2_2d(graph: PoseGraph2D, poses: np.ndarray | None = None) -> float:
 def lm_2d(graph: PoseGraph2D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
     """Levenberg-Marquardt from ``poses`` (default: the file's guess); returns the optimised poses."""
     poses = graph.poses if poses is None else poses
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(max_iterations)
     fg = _with_prior_2d(_between_graph_2d(graph), poses[0])
-    result = gtsam.LevenbergMarquardtOptimizer(fg, _values_2d(poses), params).optimize()
-    return _poses_2d(result, graph.num_poses)
+    return _poses_2d(_optimize("lm", fg, _values_2d(poses), max_iterations), graph.num_poses)
 
 
 def gn_2d(graph: PoseGraph2D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
     """Gauss-Newton from ``poses`` (default: the file's guess)."""
     poses = graph.poses if poses is None else poses
-    params = gtsam.GaussNewtonParams()
-    params.setMaxIterations(max_iterations)
     fg = _with_prior_2d(_between_graph_2d(graph), poses[0])
-    result = gtsam.GaussNewtonOptimizer(fg, _values_2d(poses), params).optimize()
-    return _poses_2d(result, graph.num_poses)
+    return _poses_2d(_optimize("gn", fg, _values_2d(poses), max_iterations), graph.num_poses)
 
 
 def lago_2d(graph: PoseGraph2D) -> np.ndarray:
@@ -169,9 +177,7 @@ def chi2_3d(graph: PoseGraph3D, poses: np.ndarray | None = None) -> float:
 def gn_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
     """Gauss-Newton on SE(3) from ``poses`` (default: the file's guess)."""
     poses = graph.poses if poses is None else poses
-    params = gtsam.GaussNewtonParams()
-    params.setMaxIterations(max_iterations)
-    result = gtsam.GaussNewtonOptimizer(_with_prior_3d(graph, poses[0]), _values_3d(poses), params).optimize()
+    result = _optimize("gn", _with_prior_3d(graph, poses[0]), _values_3d(poses), max_iterations)
     return np.stack([pose3_to_array(result.atPose3(k)) for k in range(graph.num_poses)])
 
 
@@ -184,7 +190,5 @@ def _with_prior_3d(graph: PoseGraph3D, pose0: np.ndarray) -> gtsam.NonlinearFact
 def lm_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
     """Levenberg-Marquardt on SE(3) from ``poses`` (default: the file's guess)."""
     poses = graph.poses if poses is None else poses
-    params = gtsam.LevenbergMarquardtParams()
-    params.setMaxIterations(max_iterations)
-    result = gtsam.LevenbergMarquardtOptimizer(_with_prior_3d(graph, poses[0]), _values_3d(poses), params).optimize()
+    result = _optimize("lm", _with_prior_3d(graph, poses[0]), _values_3d(poses), max_iterations)
     return np.stack([pose3_to_array(result.atPose3(k)) for k in range(graph.num_poses)])
