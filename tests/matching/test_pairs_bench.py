@@ -88,10 +88,8 @@ def test_benchmark_section_replaces_only_its_own():
 
 
 def test_simulator_pairs_overlap_and_carry_every_field():
-    from marvo.matching.sim_pairs import SimPairSource, overlap_fraction, sim_available
+    from marvo.matching.sim_pairs import SimPairSource, overlap_fraction
 
-    if not sim_available():
-        pytest.skip("the simulator (marvo.sim.render) is not installed")
     p = SimPairSource((96, 72), seed=2).sample(water_type="3C")
     assert p["image0"].shape == (72, 96, 3) and p["image0"].dtype == np.float32
     assert 0.0 <= p["image0"].min() and p["image0"].max() <= 1.0

@@ -90,11 +90,11 @@ def test_match_cli_bad_input_exits_2(image_pair, tmp_path, capsys):
 
 
 def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatch):
-    import marvo.matching.sim_pairs
+    import marvo.matching.train
     from marvo.matching.train import train_command
 
     # planar pairs only: a simulator render costs seconds, and the stream is tested elsewhere
-    monkeypatch.setattr(marvo.matching.sim_pairs, "sim_available", lambda: False)
+    monkeypatch.setattr(marvo.matching.train, "SIM_PAIR_WEIGHT", 0.0)
 
     out = tmp_path / "run"
     assert train_command(model="marvo", preset="tiny", out=str(out), steps=2, seed=1) == 0

@@ -1,23 +1,12 @@
 """Pairs from the dive simulator (``marvo.sim``): procedural seafloors seen from two AUV poses.
 
-Used when the simulator's scene and renderer are installed (``sim_available``); each pair draws a scene
-seed, a field of view (55-85 deg), one water type and two poses from the simulator's
+Each pair draws a scene seed, a field of view (55-85 deg), one water type and two poses from the simulator's
 ``sample_pair_poses`` (down- or forward-looking, 1-6 m altitude, overlap >= ``min_overlap``).
 """
 from __future__ import annotations
 
-import importlib.util
-
 import numpy as np
 from marvo.matching.pairs import WATER_TYPES, intrinsics_for, relative_pose
-
-
-def sim_available() -> bool:
-    """True when ``marvo.sim.scene`` and ``marvo.sim.render`` can be imported."""
-    try:
-        return all(importlib.util.find_spec(m) is not None for m in ("marvo.sim.scene", "marvo.sim.render"))
-    except ModuleNotFoundError:
-        return False
 
 
 def overlap_fraction(depth0, depth1, T_0to1, K, stride: int = 8) -> float:

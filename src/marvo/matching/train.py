@@ -26,20 +26,24 @@ SCHEDULES = {
 HELD_OUT_SEED = 1_000_000
 
 
+#: share of simulator pairs in the stream relative to planar ones (a render costs ~2-3 s on this CPU)
+SIM_PAIR_WEIGHT = 0.33
+
+
 def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
     """The pair sources and their weights: synthetic first; real RGB-D weighs more when fine-tuning.
 
     Simulator pairs cost ~2-3 s each on this CPU (planar ones 0.1 s), so they are a quarter of the stream.
     """
     from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
-    from marvo.matching.sim_pairs import SimPairSource, sim_available
+    from marvo.matching.sim_pairs import SimPairSource
 
     if seed >= HELD_OUT_SEED:
         raise MarvoError(f"--seed {seed}: seeds from {HELD_OUT_SEED} on are the benchmark's held-out split; use a smaller seed")
     sources, weights = [PlanarPairSource(image_size, seed)], [1.0]
-    if sim_available():
+    if SIM_PAIR_WEIGHT > 0:
         sources.append(SimPairSource(image_size, seed))
-        weights.append(0.33)
+        weights.append(SIM_PAIR_WEIGHT)
     for folder in rgbd:
         sources.append(RGBDPairSource(folder, image_size, seed))
         weights.append(2.0 if stage == "finetune" else 0.5)
