@@ -11,15 +11,6 @@ from marvo.io.atomic import atomic_write_bytes, atomic_write_text
 from marvo.eval.trajectory import evaluate, load_trajectory, poses_from_tum, resample
 
 
-def _umeyama_se3(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R, t minimising |dst - (R src + t)| (the SE(3) alignment used for the plots)."""
-    ms, md = src.mean(0), dst.mean(0)
-    U, _, Vt = np.linalg.svd((dst - md).T @ (src - ms))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    return R, md - R @ ms
-
-
 def _save(fig, path: Path) -> None:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
@@ -38,7 +29,9 @@ def plot_run(out: Path, est_t, est_T, gt_t=None, gt_T=None) -> list[str]:
     if gt_T is not None:
         inside, gt_at = resample(gt_t, gt_T, est_t)
         gt_p = gt_at[:, :3, 3]
-        R, t = _umeyama_se3(p[inside], gt_p)
+        from evo.core.geometry import umeyama_alignment  # the same SE(3) alignment evaluate() uses
+
+        R, t, _ = umeyama_alignment(p[inside].T, gt_p.T, with_scale=False)
         p = p @ R.T + t
         est_t, p = est_t[inside], p[inside]
     files = []
