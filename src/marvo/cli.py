@@ -121,6 +121,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init", default=None, help="checkpoint to start from (fine-tuning)")
     s.add_argument("--rgbd", action="append", default=[], help="RGB-D folder to add to the training pairs")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--resolution", type=_resolution, default=None,
+                   help="WxH the model trains and later matches at (default: the preset's size)")
     _handler(s, "marvo.matching.train:train_command")
     s = train.add_parser("pgo")
     s.add_argument("--out", default="runs/pgo")

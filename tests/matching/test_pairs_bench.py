@@ -97,6 +97,18 @@ def test_simulator_pairs_overlap_and_carry_every_field():
     assert overlap_fraction(p["depth0"], p["depth1"], p["T_0to1"], p["K"]) >= 0.2
 
 
+def test_reused_simulator_pairs_alternate_swapped_views_with_consistent_geometry():
+    from marvo.matching.sim_pairs import SimPairSource, overlap_fraction
+
+    src = SimPairSource((96, 72), seed=3, reuse=3)
+    a, b, c, d = (src.sample() for _ in range(4))
+    assert a is c and np.array_equal(b["image0"], a["image1"]) and np.array_equal(b["depth1"], a["depth0"])
+    np.testing.assert_allclose(b["T_0to1"] @ a["T_0to1"], np.eye(4), atol=1e-5)
+    # the swapped pair is a valid pair: image 1's cells land in image 0 with agreeing depth
+    assert overlap_fraction(b["depth0"], b["depth1"], b["T_0to1"], b["K"]) >= 0.2
+    assert not np.array_equal(d["image0"], a["image0"])  # the fourth draw is a fresh render
+
+
 def test_degenerate_matches_count_as_a_failed_pose(kinect_pair):
     class Collinear:
         def match(self, a, b):

@@ -42,6 +42,15 @@ def relative_pose(T_w0: np.ndarray, T_w1: np.ndarray) -> np.ndarray:
     return np.linalg.inv(T_w1) @ T_w0
 
 
+def swapped_pair(pair: dict) -> dict:
+    """The same pair seen the other way round: views 0 and 1 exchanged, ``T_0to1`` inverted."""
+    out = dict(pair)
+    for key in ("image", "depth", "range", "beta"):
+        out[f"{key}0"], out[f"{key}1"] = pair[f"{key}1"], pair[f"{key}0"]
+    out["T_0to1"] = np.linalg.inv(np.asarray(pair["T_0to1"], np.float64)).astype(np.float32)
+    return out
+
+
 def through_water(rgb0, rgb1, depth0, depth1, K, T_0to1, rng: np.random.Generator, water_type: str | None) -> dict:
     """Render two in-air sRGB views (float [0, 1]) underwater with one water draw and sensor noise."""
     water = sample_water(rng, water_type)

@@ -6,7 +6,7 @@ Each pair draws a scene seed, a field of view (55-85 deg), one water type and tw
 from __future__ import annotations
 
 import numpy as np
-from marvo.matching.pairs import WATER_TYPES, intrinsics_for, relative_pose
+from marvo.matching.pairs import WATER_TYPES, intrinsics_for, relative_pose, swapped_pair
 
 
 def overlap_fraction(depth0, depth1, T_0to1, K, stride: int = 8) -> float:
@@ -27,7 +27,9 @@ class SimPairSource:
     """Pairs rendered by ``marvo.sim.render.render_view`` over ``marvo.sim.scene.Seafloor`` scenes."""
 
     def __init__(self, image_size=(320, 240), seed: int = 0, water_types=WATER_TYPES, min_overlap: float = 0.3,
-                 scenes_per_seed: int = 1000):
+                 scenes_per_seed: int = 1000, reuse: int = 1):
+        if reuse < 1:
+            raise ValueError(f"reuse {reuse}: must be >= 1")
         self.size = tuple(image_size)
         self.rng = np.random.default_rng([seed, 13])
         self.seed = seed
@@ -36,6 +38,8 @@ class SimPairSource:
         self.scenes_per_seed = scenes_per_seed
         self._scene = None
         self._scene_id = None
+        self.reuse = int(reuse)
+        self._last, self._served = None, 0
 
     def _scene_for(self, scene_id: int):
         from marvo.sim.scene import Seafloor
@@ -45,6 +49,14 @@ class SimPairSource:
         return self._scene
 
     def sample(self, water_type: str | None = None) -> dict:
+        """A pair; with ``reuse`` > 1 each render is returned ``reuse`` times, every other time swapped."""
+        if self._last is not None and self._served < self.reuse and water_type is None:
+            self._served += 1
+            return swapped_pair(self._last) if self._served % 2 == 0 else self._last
+        self._last, self._served = self._render(water_type), 1
+        return self._last
+
+    def _render(self, water_type: str | None) -> dict:
         from marvo.physics.water import sample_water
         from marvo.sim.render import render_view
         from marvo.sim.scene import sample_pair_poses

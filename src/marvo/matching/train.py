@@ -26,14 +26,18 @@ SCHEDULES = {
 HELD_OUT_SEED = 1_000_000
 
 
-#: share of simulator pairs in the stream relative to planar ones (a render costs ~2-3 s on this CPU)
-SIM_PAIR_WEIGHT = 0.33
+#: share of simulator pairs in the stream relative to planar ones
+SIM_PAIR_WEIGHT = 1.0
+#: each rendered simulator pair is served this many times, alternately as (0, 1) and (1, 0): a render
+#: costs ~0.75 s on this CPU (scene and pose sampling dominate), a small-preset step at 160x120 ~0.3 s
+SIM_PAIR_REUSE = 4
 
 
 def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
     """The pair sources and their weights: synthetic first; real RGB-D weighs more when fine-tuning.
 
-    Simulator pairs cost ~2-3 s each on this CPU (planar ones 0.1 s), so they are a quarter of the stream.
+    Simulator pairs cost ~0.75 s each on this CPU (planar ones 0.02 s), so each is served
+    ``SIM_PAIR_REUSE`` times, swapped every other time.
     """
     from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
     from marvo.matching.sim_pairs import SimPairSource
@@ -42,7 +46,7 @@ def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
         raise MarvoError(f"--seed {seed}: seeds from {HELD_OUT_SEED} on are the benchmark's held-out split; use a smaller seed")
     sources, weights = [PlanarPairSource(image_size, seed)], [1.0]
     if SIM_PAIR_WEIGHT > 0:
-        sources.append(SimPairSource(image_size, seed))
+        sources.append(SimPairSource(image_size, seed, reuse=SIM_PAIR_REUSE))
         weights.append(SIM_PAIR_WEIGHT)
     for folder in rgbd:
         sources.append(RGBDPairSource(folder, image_size, seed))
@@ -72,7 +76,7 @@ def merged_log(out: Path) -> Path:
 
 
 def train_command(model="marvo", preset="small", out="runs/matcher", steps=None, resume=False, devices="auto",
-                  num_nodes=1, stage="pretrain", init=None, rgbd=(), seed=0, batch_size=None) -> int:
+                  num_nodes=1, stage="pretrain", init=None, rgbd=(), seed=0, batch_size=None, resolution=None) -> int:
     """CLI handler of ``marvo train matcher``."""
     import lightning as L
     from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
@@ -84,7 +88,7 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
 
     if model not in MODELS:
         raise MarvoError(f"--model {model!r}: use one of {', '.join(MODELS)}")
-    conf = build_config(preset, model)
+    conf = build_config(preset, model, image_size=resolution)
     schedule = dict(SCHEDULES[preset])
     steps = int(steps or schedule["steps"])
     if steps <= 0:
