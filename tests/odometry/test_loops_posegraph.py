@@ -90,10 +90,32 @@ def test_pose_graph_loop_edge_pulls_the_drifted_square_closed():
     np.testing.assert_allclose(g2.poses[:, :2], est[:, :2, 3], atol=1e-9)
     np.testing.assert_allclose(aside[:, 0], est[:, 2, 3], atol=1e-9)
     end_before = np.linalg.norm(est[-1][:3, 3] - truth[-1][:3, 3])
-    # GTSAM LM here, and the pgo room's LM (RL-PGO's default is exercised by the pgo tests)
-    for kwargs in ({"use_pgo_room": False}, {"method": "lm"}):
-        opt, info = optimise_pose_graph(graph, est, None, np.eye(4), None, **kwargs)
+    # the pgo room's LM and its default (RL-PGO's own behaviour is exercised by the pgo tests)
+    for kwargs in ({"method": "lm"}, {"method": "default"}):
+        opt, info = optimise_pose_graph(graph, None, np.eye(4), None, **kwargs)
         end_after = np.linalg.norm(opt[-1][:3, 3] - truth[-1][:3, 3])
         assert end_after < 0.3 * end_before, info
     # measurements round-trip through the (x y z qx qy qz qw) rows
     np.testing.assert_allclose(_from7(graph.measurements[0]), np.linalg.inv(est[0]) @ est[1], atol=1e-9)
+
+
+def test_depth_factors_keep_the_pressure_depth_when_a_loop_pulls_z():
+    """A loop edge (sigma 10 cm, like a verified loop's across-direction sigma) that claims the last
+    keyframe is 0.5 m off in z: without the pressure depths the optimiser bends the depth profile; with
+    them (sigma 1 cm) every keyframe stays near its reading."""
+    from types import SimpleNamespace
+
+    truth, _ = _square_loop()
+    n = len(truth)
+    loop_T = np.linalg.inv(truth[n - 1]) @ truth[0]
+    loop_T[2, 3] += 0.5
+    loop = LoopClosure(i=0, j=n - 1, T_ij=np.linalg.inv(loop_T), information=np.diag([1e2] * 3 + [1e5] * 3),
+                       inliers=100, appearance=1.0)
+    graph = build_pose_graph(list(range(n)), truth, [loop])
+    depth = SimpleNamespace(lever_arm=np.zeros(3), sigma=0.01)
+    kf_z = list(truth[:, 2, 3])
+    free, _ = optimise_pose_graph(graph, None, np.eye(4), None, method="lm")
+    held, info = optimise_pose_graph(graph, kf_z, np.eye(4), depth, method="lm")
+    assert info["depth_factors"] == n
+    assert np.abs(free[:, 2, 3] - truth[:, 2, 3]).max() > 0.1
+    assert np.abs(held[:, 2, 3] - truth[:, 2, 3]).max() < 0.03

@@ -59,12 +59,17 @@ class OpenCVMatcher(Matcher):
 
 
 class ORBMatcher(OpenCVMatcher):
-    """ORB (FAST + rotated BRIEF), Hamming distance; ``nfeatures`` keypoints per image."""
+    """ORB (FAST + rotated BRIEF), Hamming distance; up to ``nfeatures`` keypoints per image.
+
+    ``fast_threshold`` is lower than OpenCV's in-air default of 20: on CLAHE-equalised 320x240 frames of a
+    generated 7C survey, 20 finds about 300 corners per frame and 10 about 1200, with 3.5x the matches
+    (BENCHMARKS.md, Visual odometry).
+    """
 
     name = "orb"
 
-    def __init__(self, nfeatures: int = 2000, ratio: float = 0.8):
-        super().__init__(cv2.ORB_create(nfeatures=nfeatures), cv2.NORM_HAMMING, ratio)
+    def __init__(self, nfeatures: int = 2000, ratio: float = 0.8, fast_threshold: int = 10):
+        super().__init__(cv2.ORB_create(nfeatures=nfeatures, fastThreshold=fast_threshold), cv2.NORM_HAMMING, ratio)
 
 
 class SIFTMatcher(OpenCVMatcher):

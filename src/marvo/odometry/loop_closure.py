@@ -26,7 +26,9 @@ log = logging.getLogger("marvo.odometry")
 
 @dataclass
 class LoopConfig:
-    radius_m: float = 1.5  # keyframes closer than this (estimated camera positions) are candidates
+    # keyframes closer than this (estimated camera positions) are candidates: the 60 s 7C survey's legs
+    # run 2.2 m apart at 2.9 m altitude (45 % footprint overlap), which 1.5 m never reached
+    radius_m: float = 3.0
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
     min_inliers: int = 40
@@ -35,6 +37,10 @@ class LoopConfig:
     min_baseline_for_direction_m: float = 0.2
     sigma_rot_rad: float = np.radians(1.0)
     sigma_dir_rad: float = np.radians(2.0)
+    # "estimate": the edge keeps the smoother's relative rotation (gyro + vision) and refits only the
+    # direction with it held; "measured": the loop's own essential/homography rotation. On the 60 s 7C
+    # survey the one accepted loop's measured rotation was 4.9 deg off the truth, the estimate's 0.1 deg
+    rotation: str = "estimate"
 
 
 @dataclass
@@ -78,7 +84,9 @@ def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg:
         i, j = min(i, j), max(i, j)
         if times[j] - times[i] < cfg.min_time_gap_s or thumbs[i] is None or thumbs[j] is None:
             continue
-        score = float(np.dot(thumbs[i], thumbs[j]))
+        # a lawn-mower survey revisits each leg in the opposite heading: a down-looking camera then sees
+        # the place turned by 180 deg, which is the thumbnail's pixels in reverse order
+        score = max(float(np.dot(thumbs[i], thumbs[j])), float(np.dot(thumbs[i], thumbs[j][::-1])))
         if j not in best or score > best[j][0]:
             best[j] = (score, i)
     pairs = sorted(((s, i, j) for j, (s, i) in best.items()), reverse=True)
@@ -126,9 +134,17 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
         return None
     R, t, num = found
     R_meas = R.T
-    u = -R.T @ t
     if rotation_angle_deg(T_est[:3, :3].T @ R_meas) > cfg.max_rotation_error_deg:
         return None
+    if cfg.rotation == "estimate":
+        R_meas = T_est[:3, :3]
+        t, inl = translation_given_rotation(np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float),
+                                            R_meas.T, K, 1.0)
+        if t is None or int(inl.sum()) < cfg.min_inliers:
+            return None
+        t, num = t.ravel(), int(inl.sum())
+        R = R_meas.T
+    u = -R.T @ t
     length = float(np.linalg.norm(T_est[:3, 3]))
     if length >= cfg.min_baseline_for_direction_m:
         if angle_between_deg(u, T_est[:3, 3]) > cfg.max_direction_error_deg:

@@ -214,7 +214,7 @@ def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: 
         loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, prepare=prepare)
         if loops:
             graph = build_pose_graph(kf.ids, kf_T_cam, loops)
-            kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_T_cam, _kf_depths(depth, kf_t), T_bs, depth)
+            kf_T_cam, pgo_info = optimise_pose_graph(graph, _kf_depths(depth, kf_t), T_bs, depth)
     # the written graph holds the final estimates, so RL-PGO starts from what this run reports
     write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
     frame_T = interpolate_poses(kf_t, kf_T_cam, times)

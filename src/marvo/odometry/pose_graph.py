@@ -96,45 +96,27 @@ def write_pose_graphs(out: Path, graph: PoseGraph3D) -> None:
             f.write(f"{int(vid)} {z:.9g} {r:.9g} {p:.9g}\n")
 
 
-def _gtsam_info(I6: np.ndarray) -> np.ndarray:
-    """g2o (x y z rx ry rz) information reordered to GTSAM's Pose3 tangent (rx ry rz x y z)."""
-    perm = [3, 4, 5, 0, 1, 2]
-    return I6[np.ix_(perm, perm)]
-
-
-def optimise_pose_graph(graph: PoseGraph3D, kf_T_cam: np.ndarray, kf_z: list | None, T_bs: np.ndarray,
-                        depth, method: str = "default", use_pgo_room: bool = True) -> tuple[np.ndarray, dict]:
+def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray, depth,
+                        method: str = "default") -> tuple[np.ndarray, dict]:
     """Optimised keyframe camera poses (N,4,4) and what was done.
 
-    With ``use_pgo_room`` the pgo room's ``optimize_pose_graph_3d`` (RL-PGO and its candidates); otherwise
-    GTSAM Levenberg-Marquardt on the SE(3) graph, with the depth readings as unary factors so closing a
-    loop cannot bend the depth profile the pressure sensor measured.
+    The pgo room's ``optimize_pose_graph_3d`` (RL-PGO and its candidates) with the pressure readings as
+    depth factors in its SE(3) refinement, so closing a loop cannot bend the depth profile the pressure
+    sensor measured (without them a loop on the 60 s 7C survey took its vertical RMSE from 3 mm to 47 mm).
     """
-    if use_pgo_room:
-        from marvo.pgo.optimize import optimize_pose_graph_3d
+    from marvo.odometry.factors import depth_factor
+    from marvo.pgo.optimize import optimize_pose_graph_3d
 
-        result = optimize_pose_graph_3d(graph, method)
-        poses = getattr(result, "poses", result)
-        return np.array([_from7(p) for p in np.asarray(poses)]), {"method": f"marvo.pgo {method}"}
-    from marvo.odometry.factors import depth_factor, huber
-
-    fg = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    for a, T in enumerate(kf_T_cam):
-        values.insert(a, gtsam.Pose3(T))
-    fg.add(gtsam.PriorFactorPose3(0, gtsam.Pose3(kf_T_cam[0]), gtsam.noiseModel.Isotropic.Sigma(6, 1e-4)))
-    for (i, j), m, I6 in zip(graph.edges, graph.measurements, graph.information):
-        noise = gtsam.noiseModel.Gaussian.Information(_gtsam_info(I6))
-        fg.add(gtsam.BetweenFactorPose3(int(i), int(j), gtsam.Pose3(_from7(m)), huber(noise)))
+    extra = None
     if kf_z is not None and depth is not None:
+        extra = gtsam.NonlinearFactorGraph()
         # the pressure sensor seen from the camera: T_CB applied to its body position
         lever_cam = (np.linalg.inv(T_bs) @ np.r_[depth.lever_arm, 1.0])[:3]
         for a, z in enumerate(kf_z):
             if z is not None:
-                fg.add(depth_factor(a, z, lever_cam, huber(gtsam.noiseModel.Isotropic.Sigma(1, depth.sigma))))
-    before = fg.error(values)
-    result = gtsam.LevenbergMarquardtOptimizer(fg, values).optimize()
-    after = fg.error(result)
-    log.info("pose graph (GTSAM LM): error %.4g -> %.4g", before, after)
-    return np.array([result.atPose3(a).matrix() for a in range(len(kf_T_cam))]), {
-        "method": "gtsam-lm", "error_before": before, "error_after": after}
+                # Gaussian, not Huber: the readings are spike-filtered means, and a Huber depth factor
+                # yields to a firm loop edge (a 0.5 m wrong loop in z moved a keyframe 0.46 m with Huber)
+                extra.add(depth_factor(a, z, lever_cam, gtsam.noiseModel.Isotropic.Sigma(1, depth.sigma)))
+    result = optimize_pose_graph_3d(graph, method, extra=extra)
+    return np.array([_from7(p) for p in np.asarray(result.poses)]), {
+        "method": f"marvo.pgo {method}", "depth_factors": 0 if extra is None else extra.size()}

@@ -96,25 +96,31 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
     return OptimizeResult(poses, cost(poses), method, time.perf_counter() - t0, candidates)
 
 
-def optimize_pose_graph_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | None = None) -> PoseGraph3D:
+def optimize_pose_graph_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | None = None,
+                           extra=None) -> PoseGraph3D:
     """The SE(3) graph with optimised poses (for the odometry back end); see ``optimize_3d``."""
-    return graph.with_poses(optimize_3d(graph, method, rl_options).poses)
+    return graph.with_poses(optimize_3d(graph, method, rl_options, extra).poses)
 
 
-def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | None = None) -> OptimizeResult:
-    """Optimise an SE(3) graph: planar method on its SE(2) projection, lift, LM on SE(3)."""
+def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | None = None,
+                extra=None) -> OptimizeResult:
+    """Optimise an SE(3) graph: planar method on its SE(2) projection, lift, LM on SE(3).
+
+    ``extra`` (a ``gtsam.NonlinearFactorGraph`` on the same keys, e.g. depth factors) joins every SE(3)
+    LM and the cost that picks the candidate; the planar stage sees only the edges.
+    """
     if method not in METHODS:
         raise MarvoError(f"--method {method!r}: choose one of {', '.join(METHODS)}")
     t0 = time.perf_counter()
     if method in ("lm", "gn"):
-        poses = solvers.lm_3d(graph) if method == "lm" else solvers.gn_3d(graph)
-        return OptimizeResult(poses, solvers.chi2_3d(graph, poses), method, time.perf_counter() - t0)
+        poses = solvers.lm_3d(graph, extra=extra) if method == "lm" else solvers.gn_3d(graph, extra=extra)
+        return OptimizeResult(poses, solvers.chi2_3d(graph, poses, extra), method, time.perf_counter() - t0)
     planar = optimize_pose_graph_2d(project_to_se2(graph), method, rl_options)
-    poses = solvers.lm_3d(graph, lift_to_se3(graph, planar.poses))
-    candidates = {f"{method} (SE(2)) + lift + lm": solvers.chi2_3d(graph, poses)}
+    poses = solvers.lm_3d(graph, lift_to_se3(graph, planar.poses), extra=extra)
+    candidates = {f"{method} (SE(2)) + lift + lm": solvers.chi2_3d(graph, poses, extra)}
     if method == "default":
-        guess_lm = solvers.lm_3d(graph)
-        candidates["lm (SE(3))"] = solvers.chi2_3d(graph, guess_lm)
+        guess_lm = solvers.lm_3d(graph, extra=extra)
+        candidates["lm (SE(3))"] = solvers.chi2_3d(graph, guess_lm, extra)
         if candidates["lm (SE(3))"] < candidates[f"{method} (SE(2)) + lift + lm"]:
             poses = guess_lm
     return OptimizeResult(poses, min(candidates.values()), method, time.perf_counter() - t0, candidates)

@@ -3,6 +3,8 @@ averaging on SE(2), and Levenberg-Marquardt on SE(3).
 
 Vertex k of a graph is GTSAM key k (the index, not the file id). The first pose is held by a prior at
 its current value (the gauge); costs count only the edges, so ``chi2`` is g2o's F = 2 x GTSAM error.
+The SE(3) functions take ``extra``, further factors on the same keys (the odometry's pressure-depth
+factors), which join the graph being optimised and the cost.
 """
 from __future__ import annotations
 
@@ -168,27 +170,38 @@ def _values_3d(poses: np.ndarray) -> gtsam.Values:
     return v
 
 
-def chi2_3d(graph: PoseGraph3D, poses: np.ndarray | None = None) -> float:
-    """2 x GTSAM error of an SE(3) graph (information permuted from g2o's (t, R) to GTSAM's (R, t))."""
+def chi2_3d(graph: PoseGraph3D, poses: np.ndarray | None = None,
+            extra: gtsam.NonlinearFactorGraph | None = None) -> float:
+    """2 x GTSAM error of an SE(3) graph (information permuted from g2o's (t, R) to GTSAM's (R, t)),
+    with the ``extra`` factors' error when given."""
     poses = graph.poses if poses is None else poses
-    return 2.0 * _between_graph_3d(graph).error(_values_3d(poses))
+    fg = _between_graph_3d(graph)
+    if extra is not None:
+        fg.push_back(extra)
+    return 2.0 * fg.error(_values_3d(poses))
 
 
-def gn_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
-    """Gauss-Newton on SE(3) from ``poses`` (default: the file's guess)."""
-    poses = graph.poses if poses is None else poses
-    result = _optimize("gn", _with_prior_3d(graph, poses[0]), _values_3d(poses), max_iterations)
-    return np.stack([pose3_to_array(result.atPose3(k)) for k in range(graph.num_poses)])
-
-
-def _with_prior_3d(graph: PoseGraph3D, pose0: np.ndarray) -> gtsam.NonlinearFactorGraph:
+def _with_prior_3d(graph: PoseGraph3D, pose0: np.ndarray, extra: gtsam.NonlinearFactorGraph | None = None) -> gtsam.NonlinearFactorGraph:
     fg = _between_graph_3d(graph)
     fg.add(gtsam.PriorFactorPose3(0, pose3(pose0), gtsam.noiseModel.Isotropic.Sigma(6, _PRIOR_SIGMA)))
+    if extra is not None:
+        fg.push_back(extra)
     return fg
 
 
-def lm_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100) -> np.ndarray:
-    """Levenberg-Marquardt on SE(3) from ``poses`` (default: the file's guess)."""
+def _solve_3d(kind: str, graph: PoseGraph3D, poses, max_iterations: int, extra) -> np.ndarray:
     poses = graph.poses if poses is None else poses
-    result = _optimize("lm", _with_prior_3d(graph, poses[0]), _values_3d(poses), max_iterations)
+    result = _optimize(kind, _with_prior_3d(graph, poses[0], extra), _values_3d(poses), max_iterations)
     return np.stack([pose3_to_array(result.atPose3(k)) for k in range(graph.num_poses)])
+
+
+def gn_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100,
+          extra: gtsam.NonlinearFactorGraph | None = None) -> np.ndarray:
+    """Gauss-Newton on SE(3) from ``poses`` (default: the file's guess)."""
+    return _solve_3d("gn", graph, poses, max_iterations, extra)
+
+
+def lm_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: int = 100,
+          extra: gtsam.NonlinearFactorGraph | None = None) -> np.ndarray:
+    """Levenberg-Marquardt on SE(3) from ``poses`` (default: the file's guess)."""
+    return _solve_3d("lm", graph, poses, max_iterations, extra)
