@@ -26,3 +26,18 @@ def test_replace_section_keeps_other_sections():
     assert twice.count(SECTION) == 1 and "9.000" in twice and "1.000" not in twice
     assert "keep me" in twice and "also keep" in twice
     assert replace_section("", md).startswith("# Benchmarks")
+
+
+def test_target_lines_read_the_targets_off_the_rows():
+    from marvo.eval.bench_vo import target_lines
+
+    res = _results()
+    slam = {"method": "ORB-SLAM3 mono", "ate_sim3_m": 2.0, "ate_se3_m": None, "rpe_deg_per_m": 1.0,
+            "drift_pct": 5.0, "path_m": 40.0, "vertical_rmse_m": None, "rtf": 3.0, "backend_p95_ms": None, "matcher": "orb"}
+    for d in res:
+        d["rows"].append(dict(slam))
+    res[0]["dive"] = "survey 7C 60s seed 1"
+    text = "\n".join(target_lines(res))
+    assert "1.75 % of the path (target < 1 %): MISSED" in text  # 0.7 m SE(3) ATE over 40 m
+    assert "median 0.50, worst 0.75 over 2 dives (target <= 0.4)" in text  # 0.5/2 and 1.5/2
+    assert "4.0-4.0 ms" in text and "1.20-1.20" in text

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json as jsonlib
 import logging
+import os
 import platform
 import tempfile
 import time
@@ -43,8 +44,16 @@ def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str) ->
 
 
 def _marvo_variants(quick: bool):
-    """MARVO configurations; the sensor ablations only in the full run (each costs a run of the default matcher)."""
-    runs = [("MARVO", {}), ("MARVO orb matcher", {"matcher": "orb"})]
+    """MARVO configurations; the sensor ablations only in the full run (each costs a run of the default matcher).
+
+    The "orb instead of the learned matcher" row is left out while ``orb`` is the default (it would repeat
+    the first row).
+    """
+    from marvo.odometry.pipeline import DEFAULT_MATCHER
+
+    runs = [("MARVO", {})]
+    if DEFAULT_MATCHER != "orb":
+        runs.append(("MARVO orb matcher", {"matcher": "orb"}))
     if not quick:
         runs += [("MARVO no IMU", {"use_imu": False}), ("MARVO no pressure", {"use_pressure": False})]
     return runs
@@ -76,8 +85,9 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
         from marvo.eval.orbslam import run_orbslam3
 
         baselines.append(("ORB-SLAM3 mono", lambda o: run_orbslam3(seq, o, vocabulary)))
+        baselines.append(("ORB-SLAM3 mono-inertial", lambda o: run_orbslam3(seq, o, vocabulary, inertial=True)))
     for name, fn in baselines:
-        tum = work / (name.split()[0] + ".tum")
+        tum = work / (name.split()[0] + ("-inertial" if "inertial" in name else "") + ".tum")
         try:
             info = fn(tum)
             m = evaluate_files(tum, seq, "sim3")
@@ -118,6 +128,7 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
 
         lines.append(f"| {m} | {_fmt(mean('ate_sim3_m'))} | {_fmt(mean('ate_se3_m'))} | {_fmt(mean('rpe_deg_per_m'))} | "
                      f"{_fmt(mean('drift_pct'), '.2f')} | {_fmt(mean('rtf'), '.2f')} | {_fmt(mean('backend_p95_ms'), '.1f')} |")
+    lines += [""] + target_lines(results)
     lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | vertical RMSE | drift % |", "|---|---|---|---|---|---|---|"]
     for d in results:
         for r in d["rows"]:
@@ -126,6 +137,37 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
     if quick:
         lines += ["", "(`--quick`: one short dive; the full run uses 9 dives of 60 s.)"]
     return "\n".join(lines) + "\n"
+
+
+def target_lines(results: list[dict]) -> list[str]:
+    """Issue 4's targets read off the rows: ATE % of path on 7C surveys, ratio to ORB-SLAM3, timings."""
+    def row(d, method):
+        return next((r for r in d["rows"] if r["method"] == method), None)
+
+    out = []
+    pct = [100 * r["ate_se3_m"] / r["path_m"] for d in results if "survey 7C" in d["dive"]
+           for r in [row(d, "MARVO")] if r and r["ate_se3_m"] is not None and r["path_m"]]
+    if pct:
+        out.append(f"- SE(3) ATE of MARVO on 7C survey dives: {', '.join(f'{p:.2f}' for p in pct)} % of the path "
+                   f"(target < 1 %): {'met' if max(pct) < 1 else 'MISSED'}.")
+    for base in ("ORB-SLAM3 mono", "ORB-SLAM3 mono-inertial"):
+        ratios = [a["ate_sim3_m"] / b["ate_sim3_m"] for d in results for a, b in [(row(d, "MARVO"), row(d, base))]
+                  if a and b and a["ate_sim3_m"] is not None and b["ate_sim3_m"]]
+        if ratios:
+            out.append(f"- MARVO / {base} Sim(3) ATE: median {np.median(ratios):.2f}, worst {max(ratios):.2f} over "
+                       f"{len(ratios)} dives" + (" (target <= 0.4)." if base == "ORB-SLAM3 mono" else "."))
+    p95 = [r["backend_p95_ms"] for d in results for r in [row(d, "MARVO")] if r and r["backend_p95_ms"] is not None]
+    rtf = [r["rtf"] for d in results for r in [row(d, "MARVO")] if r and r["rtf"] is not None]
+    if p95:
+        out.append(f"- back-end update p95 per dive: {min(p95):.1f}-{max(p95):.1f} ms (target <= 5 ms); real-time "
+                   f"factor of the default pipeline {min(rtf):.2f}-{max(rtf):.2f} (target >= 1).")
+    try:
+        load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+        out.append(f"- load average (1, 5, 15 min) when the table was written: {load} on {os.cpu_count()} CPUs; "
+                   "timings above that are upper bounds.")
+    except OSError:
+        pass
+    return out
 
 
 def replace_section(text: str, section: str) -> str:
