@@ -79,7 +79,8 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
         rows.append({"method": name, "ate_sim3_m": sim3["ate_sim3_m"], "ate_se3_m": sim3["ate_se3_m"],
                      "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
                      "path_m": sim3["path_length_m"], "vertical_rmse_m": sim3["vertical_rmse_m"],
-                     "rtf": s["real_time_factor"], "backend_p95_ms": s["backend_ms_p95"], "matcher": s["matcher"]})
+                     "rtf": s["real_time_factor"], "backend_p95_ms": s["backend_ms_p95"], "matcher": s["matcher"],
+                     "loops": s.get("loops")})
     baselines = [("ORB VO (frame-to-frame)", lambda o: run_orb_vo(seq, o))]
     if vocabulary is not None:
         from marvo.eval.orbslam import run_orbslam3
@@ -129,11 +130,12 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
         lines.append(f"| {m} | {_fmt(mean('ate_sim3_m'))} | {_fmt(mean('ate_se3_m'))} | {_fmt(mean('rpe_deg_per_m'))} | "
                      f"{_fmt(mean('drift_pct'), '.2f')} | {_fmt(mean('rtf'), '.2f')} | {_fmt(mean('backend_p95_ms'), '.1f')} |")
     lines += [""] + target_lines(results)
-    lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | vertical RMSE | drift % |", "|---|---|---|---|---|---|---|"]
+    lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | vertical RMSE | drift % | loops |", "|---|---|---|---|---|---|---|---|"]
     for d in results:
         for r in d["rows"]:
             lines.append(f"| {d['dive']} | {_fmt(r['path_m'], '.1f')} | {r['method']} | {_fmt(r['ate_sim3_m'])} | "
-                         f"{_fmt(r['ate_se3_m'])} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} |")
+                         f"{_fmt(r['ate_se3_m'])} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
+                         f"{_fmt(r.get('loops'), 'd')} |")
     if quick:
         lines += ["", "(`--quick`: one short dive; the full run uses 9 dives of 60 s.)"]
     return "\n".join(lines) + "\n"
