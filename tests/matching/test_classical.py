@@ -71,3 +71,16 @@ def test_conversions_round_trip():
     assert np.array_equal(to_gray_uint8(rgb), gray)
     assert to_float_rgb(np.full((4, 4), 65535, np.uint16)).max() == 1.0
     assert empty_matches()["keypoints0"].shape == (0, 2)
+
+
+def test_mutual_nearest_neighbour_variant_keeps_the_ratio_matches(warped_pair):
+    """``with_ratio(1.0)`` (used for loop verification) drops only the ratio test: every ratio-test match
+    is among its matches, the original matcher is unchanged."""
+    img0, img1 = warped_pair
+    orb = get_matcher("orb")
+    loose = orb.with_ratio(1.0)
+    assert orb.ratio == 0.8 and loose.ratio == 1.0
+    strict, mutual = orb.match(img0, img1), loose.match(img0, img1)
+    assert len(mutual["keypoints0"]) > len(strict["keypoints0"])
+    pairs = {tuple(np.r_[a, b].round(3)) for a, b in zip(mutual["keypoints0"], mutual["keypoints1"])}
+    assert all(tuple(np.r_[a, b].round(3)) in pairs for a, b in zip(strict["keypoints0"], strict["keypoints1"]))

@@ -176,7 +176,8 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
     import torch
 
-    per_split = 2 if quick else 4
+    # 16 generated pairs per water group; the RGB-D split has 5 frames, 10 pairs
+    per_split = 2 if quick else 16
     splits = splits or [f"sim-{g}" for g in GROUPS] + ["rgbd-real"]
     cache = Path(os.environ.get("MARVO_CACHE", "~/.cache/marvo")).expanduser() / "bench_pairs"
     loaded, missing = load_matchers(matchers)
@@ -184,7 +185,7 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
     timing_pairs = []
     load_before = os.getloadavg()[0]
     for split in splits:
-        n = 6 if split == "rgbd-real" and not quick else per_split
+        n = 10 if split == "rgbd-real" and not quick else per_split
         for pair in tqdm(cached_pairs(split, n, cache), total=n, desc=f"bench matching {split}", unit="pair"):
             if len(timing_pairs) < 3:
                 timing_pairs.append(pair)

@@ -45,6 +45,14 @@ class OpenCVMatcher(Matcher):
         self.norm = norm
         self.ratio = ratio
 
+    def with_ratio(self, ratio: float) -> "OpenCVMatcher":
+        """The same detector with another ratio-test bound (1.0: mutual nearest neighbours only)."""
+        import copy
+
+        other = copy.copy(self)
+        other.ratio = float(ratio)
+        return other
+
     def _detect(self, rgb: np.ndarray):
         gray = to_gray_uint8(rgb)
         kps, desc = self.detector.detectAndCompute(gray, None)

@@ -31,9 +31,14 @@ class LoopConfig:
     radius_m: float = 3.0
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
-    min_inliers: int = 40
+    min_inliers: int = 25
+    # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
+    # legs the ratio test leaves 8-42 ORB matches, and with the rotation held by the estimate the 2-point
+    # direction RANSAC finds 29-63 inliers among the ~400 mutual matches (docs/odometry.md)
+    classical_ratio: float = 1.0
     max_rotation_error_deg: float = 10.0
-    max_direction_error_deg: float = 30.0
+    # ripples and pipes give consistent false matches whose direction is 20-150 deg off (revisit_check)
+    max_direction_error_deg: float = 15.0
     min_baseline_for_direction_m: float = 0.2
     sigma_rot_rad: float = np.radians(1.0)
     sigma_dir_rad: float = np.radians(2.0)
@@ -127,23 +132,24 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
                 cfg: LoopConfig) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate."""
     m = matcher.match(img_i, img_j)
+    k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
     T_est = np.linalg.inv(T_i) @ T_j
-    found = relative_pose_planar_aware(np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float), K,
-                                       T_est[:3, :3].T)
-    if found is None or found[2] < cfg.min_inliers:
-        return None
-    R, t, num = found
-    R_meas = R.T
-    if rotation_angle_deg(T_est[:3, :3].T @ R_meas) > cfg.max_rotation_error_deg:
-        return None
     if cfg.rotation == "estimate":
+        # the direction with the estimate's rotation held: 2-point RANSAC, robust to many outliers
         R_meas = T_est[:3, :3]
-        t, inl = translation_given_rotation(np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float),
-                                            R_meas.T, K, 1.0)
+        R = R_meas.T
+        t, inl = translation_given_rotation(k0, k1, R, K, 1.0)
         if t is None or int(inl.sum()) < cfg.min_inliers:
             return None
         t, num = t.ravel(), int(inl.sum())
-        R = R_meas.T
+    else:
+        found = relative_pose_planar_aware(k0, k1, K, T_est[:3, :3].T)
+        if found is None or found[2] < cfg.min_inliers:
+            return None
+        R, t, num = found
+        R_meas = R.T
+        if rotation_angle_deg(T_est[:3, :3].T @ R_meas) > cfg.max_rotation_error_deg:
+            return None
     u = -R.T @ t
     length = float(np.linalg.norm(T_est[:3, 3]))
     if length >= cfg.min_baseline_for_direction_m:
@@ -165,6 +171,8 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
     through ``prepare``, the front end's image preparation)."""
     cfg = cfg or LoopConfig()
     prepare = prepare or (lambda image: image)
+    if hasattr(matcher, "with_ratio"):
+        matcher = matcher.with_ratio(cfg.classical_ratio)
     times = np.asarray(kf.times)
     loops = []
     for score, i, j in candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg):
@@ -178,3 +186,104 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
             loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
     log.info("loop closures: %d verified", len(loops))
     return loops
+
+
+def revisit_check(sequence_path, pairs: int = 8, ratios=(0.8, 0.9, 1.0), seed: int = 0) -> list[dict]:
+    """How matchable the revisits of a dive with ground truth are: ``pairs`` frame pairs at least
+    ``min_time_gap_s`` apart whose true camera positions lie within the candidate radius, matched by ORB at
+    each ratio bound, with the direction found by the rotation-held RANSAC of ``verify_loop`` given the
+    true rotation. Rows: true distance, and per ratio the matches, inliers and direction error (deg)."""
+    from scipy.spatial.transform import Rotation
+
+    from marvo.io.sequence import Sequence
+    from marvo.matching import get_matcher
+    from marvo.odometry.preprocess import contrast_normalise
+    from marvo.odometry.sensors import camera_calibration
+
+    cfg = LoopConfig()
+    seq = Sequence.open(sequence_path)
+    K = camera_calibration(seq)[0]
+    gt = seq.camera_trajectory()
+    if gt is None:
+        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
+    t_gt, xyz, quat = gt
+    frames = np.arange(0, len(seq), 5)
+    t_f = seq.timestamps_ns[frames].astype(np.float64) * 1e-9
+    near = np.clip(np.searchsorted(t_gt, t_f), 0, len(t_gt) - 1)
+    T = np.tile(np.eye(4), (len(frames), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(quat[near]).as_matrix()
+    T[:, :3, 3] = xyz[near]
+    cands = [(a, b) for a, b in cKDTree(T[:, :3, 3]).query_pairs(cfg.radius_m) if abs(t_f[b] - t_f[a]) >= cfg.min_time_gap_s]
+    if not cands:
+        raise MarvoError(f"{sequence_path}: no revisit within {cfg.radius_m} m and {cfg.min_time_gap_s} s apart")
+    rng = np.random.default_rng(seed)
+    rows, orb = [], get_matcher("orb")
+    for k in rng.choice(len(cands), min(pairs, len(cands)), replace=False):
+        a, b = sorted(cands[k])
+        img_a, img_b = contrast_normalise(seq.image(frames[a])), contrast_normalise(seq.image(frames[b]))
+        T_ab = np.linalg.inv(T[a]) @ T[b]
+        row = {"frames": (int(frames[a]), int(frames[b])), "distance_m": float(np.linalg.norm(T_ab[:3, 3]))}
+        for ratio in ratios:
+            m = orb.with_ratio(ratio).match(img_a, img_b)
+            t, inl = translation_given_rotation(m["keypoints0"].astype(float), m["keypoints1"].astype(float),
+                                                T_ab[:3, :3].T, K, 1.0)
+            err = None if t is None else angle_between_deg(-T_ab[:3, :3] @ t, T_ab[:3, 3])
+            row[ratio] = (len(m["keypoints0"]), 0 if inl is None else int(inl.sum()), err)
+        rows.append(row)
+    seq.close()
+    return rows
+
+
+def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
+    """Each loop edge of a run (``RUN/pose_graph.g2o``, keyframe times from ``RUN/log.jsonl``) against the
+    ground truth: rotation error (deg) and translation error (m) of the edge's relative pose."""
+    import json
+    from pathlib import Path
+
+    from scipy.spatial.transform import Rotation
+
+    from marvo.io.posegraph import read_pose_graph
+    from marvo.io.sequence import Sequence
+
+    run = Path(run_dir)
+    times = {r["keyframe"]: r["t"] for r in map(json.loads, (run / "log.jsonl").read_text().splitlines())}
+    graph = read_pose_graph(run / "pose_graph.g2o")
+    seq = Sequence.open(sequence_path)
+    gt = seq.camera_trajectory()
+    if gt is None:
+        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
+    t_gt, xyz, quat = gt
+
+    def pose(t):
+        k = int(np.argmin(np.abs(t_gt - t)))
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = Rotation.from_quat(quat[k]).as_matrix(), xyz[k]
+        return T
+
+    rows = []
+    for (a, b), m in zip(graph.edges, graph.measurements):
+        ia, ib = int(graph.ids[a]), int(graph.ids[b])
+        if abs(ib - ia) <= 1 and abs(times[ib] - times[ia]) < LoopConfig.min_time_gap_s:
+            continue  # an odometry edge
+        T_meas = np.eye(4)
+        T_meas[:3, :3], T_meas[:3, 3] = Rotation.from_quat(m[3:7]).as_matrix(), m[:3]
+        T_true = np.linalg.inv(pose(times[ia])) @ pose(times[ib])
+        rows.append({"keyframes": (ia, ib), "rotation_error_deg": rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]),
+                     "translation_error_m": float(np.linalg.norm(T_true[:3, 3] - T_meas[:3, 3]))})
+    seq.close()
+    return rows
+
+
+if __name__ == "__main__":  # python -m marvo.odometry.loop_closure SEQ [PAIRS] | SEQ --run RUN
+    import sys
+
+    if len(sys.argv) > 3 and sys.argv[2] == "--run":
+        for r in loop_edge_errors(sys.argv[1], sys.argv[3]):
+            print(f"loop {r['keyframes']}: rotation error {r['rotation_error_deg']:.2f} deg, "
+                  f"translation error {r['translation_error_m']:.3f} m")
+        sys.exit(0)
+
+    for r in revisit_check(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 8):
+        cells = "  ".join(f"ratio {k}: {v[0]} matches, {v[1]} inliers, dir err "
+                          f"{'n/a' if v[2] is None else f'{v[2]:.1f}'} deg" for k, v in r.items() if isinstance(k, float))
+        print(f"frames {r['frames']} {r['distance_m']:.2f} m apart: {cells}")
