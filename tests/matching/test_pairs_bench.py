@@ -79,8 +79,13 @@ def test_benchmark_section_replaces_only_its_own():
                                     "seconds_640x480": {"wall": 0.03, "cpu": 0.02},
                                     "splits": {"planar-clear": {"pairs": 2, "auc": [10.0, 20.0, 30.0],
                                                                 "matches": 100.0, "inlier_ratio": 0.5}}}}}
+    results["matchers"]["marvo"] = dict(results["matchers"]["orb"], parameters=2e6, working_size="160x120",
+                                        seconds_shipped_320x240={"wall": 0.09, "cpu": 0.08})
+    results["matchers"]["loftr"] = dict(results["matchers"]["marvo"], parameters=1.9e6)
     section = markdown_section(results, "marvo bench matching --quick")
     assert section.startswith(SECTION) and "10.0/20.0/30.0" in section and "xfeat" in section
+    assert "| 160x120: 0.090 (0.080) |" in section and "native |" in section
+    assert "as shipped (working size 160x120) on 320x240 inputs: 0.080 s CPU per pair on one thread (met)" in section
     text = "# Benchmarks\n\n## Physics\nphys\n\n## Matching\nold\n\n## VO\nvo\n"
     new = replace_section(text, section)
     assert "old" not in new and "## Physics\nphys" in new and new.endswith("## VO\nvo\n")

@@ -112,13 +112,14 @@ def evaluate_pair(matcher, pair) -> dict:
     return {"matches": n, "inlier_ratio": est.num_inliers / max(n, 1), "error": max(err_R, err_t)}
 
 
-def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int) -> dict:
-    """Mean wall and process-CPU seconds per pair at ``size`` (W, H); learned matchers run natively at
-    that size. On a shared machine wall time grows with the load; CPU time (all threads summed) is the
-    work itself, an upper bound on the wall time of one idle core."""
+def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int, native: bool = True) -> dict:
+    """Mean wall and process-CPU seconds per pair of ``size`` (W, H) inputs; with ``native`` learned
+    matchers also run at that size, otherwise at their own working size (as shipped). On a shared machine
+    wall time grows with the load; CPU time (all threads summed) is the work itself, an upper bound on the
+    wall time of one idle core."""
     from marvo.matching.learned import LearnedMatcher
 
-    if isinstance(matcher, LearnedMatcher):
+    if isinstance(matcher, LearnedMatcher) and native:
         matcher = LearnedMatcher(matcher.model, resolution=size)
     import torch
 
@@ -208,6 +209,9 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
         entry["seconds_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps)
         entry["seconds_640x480"] = time_matcher(m, timing_pairs, (640, 480), reps)
         if hasattr(m, "model"):
+            entry["working_size"] = "x".join(map(str, m.size))
+            entry["seconds_shipped_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps, native=False)
+        if hasattr(m, "model"):
             entry["trained_steps"] = getattr(m.model, "meta", {}).get("steps")
         results["matchers"][name] = entry
     results["presets"] = preset_costs(quick)
@@ -223,12 +227,14 @@ def markdown_section(results: dict, command: str) -> str:
              f"{results.get('load_average', '?')}, so times are upper bounds). Pose AUC@5/10/20 (%) from "
              "essential matrix + RANSAC at 0.5 px (LoFTR's protocol); pairs per split in brackets.", ""]
     lines.append("| matcher | params | " + " | ".join(f"{s} ({ms[next(iter(ms))]['splits'][s]['pairs']})" for s in splits)
-                 + " | s/pair 320x240 wall (CPU), 1 thread | s/pair 640x480 wall (CPU), 1 thread |")
-    lines.append("|---" * (len(splits) + 4) + "|")
+                 + " | s/pair 320x240 wall (CPU), 1 thread | s/pair 640x480 wall (CPU), 1 thread "
+                 "| as shipped: working size, s/pair on 320x240 inputs |")
+    lines.append("|---" * (len(splits) + 5) + "|")
     for name, e in ms.items():
         cells = ["/".join(f"{a:.1f}" for a in e["splits"][s]["auc"]) for s in splits]
         lines.append(f"| {name} | {e['parameters'] / 1e6:.2f} M | " + " | ".join(cells)
-                     + f" | {_t(e['seconds_320x240'])} | {_t(e['seconds_640x480'])} |")
+                     + f" | {_t(e['seconds_320x240'])} | {_t(e['seconds_640x480'])} | "
+                     + (f"{e['working_size']}: {_t(e['seconds_shipped_320x240'])} |" if "working_size" in e else "native |"))
     lines += ["", "Matches per pair / RANSAC inlier ratio:", "",
               "| matcher | " + " | ".join(splits) + " |", "|---" * (len(splits) + 1) + "|"]
     for name, e in ms.items():
@@ -272,8 +278,12 @@ def target_lines(results: dict) -> list[str]:
         out.append(f"- PARA adds {100 * p:.1f} % parameters (target < 5 %: {'met' if p < 0.05 else 'MISSED'}) and "
                    f"{100 * t:+.1f} % CPU time at 320x240 (target < 10 %: {'met' if t < 0.10 else 'MISSED'}).")
         c = ms["marvo"]["seconds_320x240"]["cpu"]
-        out.append(f"- marvo (small) at 320x240: {c:.3f} s CPU per pair on one thread (target <= 0.2 s on 2 cores: "
+        out.append(f"- marvo (small) run at 320x240: {c:.3f} s CPU per pair on one thread (target <= 0.2 s on 2 cores: "
                    f"{'met' if c <= 0.2 else 'MISSED on one thread'}); the `tiny` preset is the real-time option.")
+        shipped = ms["marvo"].get("seconds_shipped_320x240")
+        if shipped:
+            out.append(f"- marvo as shipped (working size {ms['marvo']['working_size']}) on 320x240 inputs: "
+                       f"{shipped['cpu']:.3f} s CPU per pair on one thread ({'met' if shipped['cpu'] <= 0.2 else 'MISSED'}).")
     return out
 
 
