@@ -1,5 +1,6 @@
 """The benchmark's BENCHMARKS.md handling: only its own section changes."""
-from marvo.eval.bench_vo import SECTION, markdown_section, replace_section
+from marvo.eval.bench_vo import SECTION, markdown_section
+from marvo.io.atomic import replace_markdown_section as replace_section
 
 
 def _results():

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from marvo.errors import MarvoError
-from marvo.eval.bench_matching import SECTION, evaluate_pair, markdown_section, replace_section
+from marvo.eval.bench_matching import SECTION, evaluate_pair, markdown_section
+from marvo.io.atomic import replace_markdown_section as replace_section
 from marvo.matching import get_matcher
 from marvo.matching.pairs import RGBDPairSource
 from marvo.matching.supervision import warp_points

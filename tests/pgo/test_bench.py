@@ -1,5 +1,6 @@
 """The benchmark's report: targets judged from rows, our section replaced and the others kept."""
-from marvo.pgo.bench import SECTION, check_targets, render_section, write_section
+from marvo.io.atomic import write_markdown_section as write_section
+from marvo.pgo.bench import SECTION, check_targets, render_section
 
 
 def _rows():

@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from marvo.errors import MarvoError
-from marvo.sim.bench import SECTION, bench_synth, replace_section
+from marvo.io.atomic import replace_markdown_section as replace_section
+from marvo.sim.bench import SECTION, bench_synth
 from marvo.sim.contact_sheet import write_contact_sheet
 from marvo.sim.scene import sample_pair_poses
 

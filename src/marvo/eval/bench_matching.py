@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from marvo.errors import MarvoError
 from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error
-from marvo.io.atomic import atomic_save_npz, atomic_write_text
+from marvo.io.atomic import atomic_save_npz, atomic_write_text, write_markdown_section
 
 GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
 MATCHERS = ("orb", "sift", "xfeat", "loftr", "marvo-nophys", "marvo")
@@ -291,16 +291,6 @@ def _t(t: dict) -> str:
     return f"{t['wall']:.3f} ({t['cpu']:.3f})"
 
 
-def replace_section(text: str, section: str) -> str:
-    """``text`` with its ``## Matching`` section replaced by ``section`` (appended when absent)."""
-    lines = text.splitlines(keepends=True)
-    start = next((i for i, l in enumerate(lines) if l.rstrip() == SECTION), None)
-    if start is None:
-        return text.rstrip("\n") + "\n\n" + section
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    return "".join(lines[:start]) + section + ("\n" if end < len(lines) else "") + "".join(lines[end:])
-
-
 def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md") -> int:
     """CLI handler of ``marvo bench matching``."""
     command = "marvo bench matching" + (" --quick" if quick else "")
@@ -312,7 +302,5 @@ def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str 
     if json:
         atomic_write_text(json, jsonlib.dumps(results, indent=1) + "\n")
     if not no_write:
-        path = Path(benchmarks_path)
-        old = path.read_text() if path.is_file() else "# Benchmarks\n"
-        atomic_write_text(path, replace_section(old, section))
+        write_markdown_section(benchmarks_path, section)
     return 0

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from marvo.errors import MarvoError
-from marvo.io.atomic import atomic_write_text
+from marvo.io.atomic import atomic_write_text, write_markdown_section
 
 log = logging.getLogger("marvo.eval")
 
@@ -172,18 +172,6 @@ def target_lines(results: list[dict]) -> list[str]:
     return out
 
 
-def replace_section(text: str, section: str) -> str:
-    """``text`` with the ``## Visual odometry`` section replaced (or appended); other sections untouched."""
-    lines = text.splitlines(keepends=True)
-    start = next((i for i, l in enumerate(lines) if l.strip() == SECTION), None)
-    if start is None:
-        sep = "" if not text or text.endswith("\n\n") else ("\n" if text.endswith("\n") else "\n\n")
-        return (text or "# Benchmarks\n\n") + sep + section
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    tail = "".join(lines[end:])
-    return "".join(lines[:start]) + section + ("\n" + tail if tail else "")
-
-
 def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md") -> int:
     """CLI handler of ``marvo bench vo [--quick] [--json F] [--no-write]``."""
     logging.basicConfig(level=logging.WARNING, format="marvo: %(levelname)s: %(message)s")
@@ -214,6 +202,5 @@ def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path
     if json:
         atomic_write_text(json, jsonlib.dumps(results, indent=2) + "\n")
     if not no_write:
-        path = Path(benchmarks_path)
-        atomic_write_text(path, replace_section(path.read_text() if path.exists() else "", section))
+        write_markdown_section(benchmarks_path, section)
     return 0

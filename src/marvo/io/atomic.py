@@ -67,3 +67,23 @@ def atomic_imwrite(path: str | os.PathLike, image: np.ndarray) -> None:
 
         raise MarvoError(f"{path}: could not encode image of shape {image.shape} dtype {image.dtype}")
     atomic_write_bytes(path, buf.tobytes())
+
+
+def replace_markdown_section(text: str, section: str) -> str:
+    """``text`` with the ``## ...`` section headed by ``section``'s first line replaced by ``section``
+    (appended when absent; ``# Benchmarks`` heads an empty text); every other section is kept as it is."""
+    heading = section.splitlines()[0].strip()
+    lines = text.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.strip() == heading), None)
+    if start is None:
+        sep = "" if not text or text.endswith("\n\n") else ("\n" if text.endswith("\n") else "\n\n")
+        return (text or "# Benchmarks\n\n") + sep + section
+    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    tail = "".join(lines[end:])
+    return "".join(lines[:start]) + section + ("\n" + tail if tail else "")
+
+
+def write_markdown_section(path: str | os.PathLike, section: str) -> None:
+    """Replace (or append) ``section`` in the markdown file ``path`` (created if missing), atomically."""
+    path = Path(path)
+    atomic_write_text(path, replace_markdown_section(path.read_text() if path.is_file() else "", section))

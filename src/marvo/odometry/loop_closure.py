@@ -188,13 +188,26 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
     return loops
 
 
+def _groundtruth_camera_poses(seq, times: np.ndarray, sequence_path) -> np.ndarray:
+    """Ground-truth camera poses T_WC (N,4,4) at the ground-truth samples nearest to ``times`` (s)."""
+    from scipy.spatial.transform import Rotation
+
+    gt = seq.camera_trajectory()
+    if gt is None:
+        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
+    t_gt, xyz, quat = gt
+    near = np.abs(t_gt[None, :] - np.asarray(times, float)[:, None]).argmin(axis=1)
+    T = np.tile(np.eye(4), (len(near), 1, 1))
+    T[:, :3, :3] = Rotation.from_quat(quat[near]).as_matrix()
+    T[:, :3, 3] = xyz[near]
+    return T
+
+
 def revisit_check(sequence_path, pairs: int = 8, ratios=(0.8, 0.9, 1.0), seed: int = 0) -> list[dict]:
     """How matchable the revisits of a dive with ground truth are: ``pairs`` frame pairs at least
     ``min_time_gap_s`` apart whose true camera positions lie within the candidate radius, matched by ORB at
     each ratio bound, with the direction found by the rotation-held RANSAC of ``verify_loop`` given the
     true rotation. Rows: true distance, and per ratio the matches, inliers and direction error (deg)."""
-    from scipy.spatial.transform import Rotation
-
     from marvo.io.sequence import Sequence
     from marvo.matching import get_matcher
     from marvo.odometry.preprocess import contrast_normalise
@@ -203,16 +216,9 @@ def revisit_check(sequence_path, pairs: int = 8, ratios=(0.8, 0.9, 1.0), seed: i
     cfg = LoopConfig()
     seq = Sequence.open(sequence_path)
     K = camera_calibration(seq)[0]
-    gt = seq.camera_trajectory()
-    if gt is None:
-        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
-    t_gt, xyz, quat = gt
     frames = np.arange(0, len(seq), 5)
     t_f = seq.timestamps_ns[frames].astype(np.float64) * 1e-9
-    near = np.clip(np.searchsorted(t_gt, t_f), 0, len(t_gt) - 1)
-    T = np.tile(np.eye(4), (len(frames), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat(quat[near]).as_matrix()
-    T[:, :3, 3] = xyz[near]
+    T = _groundtruth_camera_poses(seq, t_f, sequence_path)
     cands = [(a, b) for a, b in cKDTree(T[:, :3, 3]).query_pairs(cfg.radius_m) if abs(t_f[b] - t_f[a]) >= cfg.min_time_gap_s]
     if not cands:
         raise MarvoError(f"{sequence_path}: no revisit within {cfg.radius_m} m and {cfg.min_time_gap_s} s apart")
@@ -249,16 +255,9 @@ def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
     times = {r["keyframe"]: r["t"] for r in map(json.loads, (run / "log.jsonl").read_text().splitlines())}
     graph = read_pose_graph(run / "pose_graph.g2o")
     seq = Sequence.open(sequence_path)
-    gt = seq.camera_trajectory()
-    if gt is None:
-        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
-    t_gt, xyz, quat = gt
 
     def pose(t):
-        k = int(np.argmin(np.abs(t_gt - t)))
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = Rotation.from_quat(quat[k]).as_matrix(), xyz[k]
-        return T
+        return _groundtruth_camera_poses(seq, np.array([t]), sequence_path)[0]
 
     rows = []
     for (a, b), m in zip(graph.edges, graph.measurements):

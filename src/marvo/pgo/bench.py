@@ -16,7 +16,7 @@ import torch
 from tqdm import tqdm
 
 from marvo.errors import MarvoError
-from marvo.io.atomic import atomic_write_text
+from marvo.io.atomic import atomic_write_text, write_markdown_section
 from marvo.io.posegraph import PoseGraph3D, read_pose_graph
 from marvo.pgo.generate import with_rotation_noise
 from marvo.pgo.optimize import optimize_3d, optimize_pose_graph_2d
@@ -173,19 +173,6 @@ def render_section(rows: list[dict], quick: bool, scores: dict | None = None) ->
     return "\n".join(out) + "\n"
 
 
-def write_section(path: Path, section: str) -> None:
-    """Replace (or append) our section of BENCHMARKS.md, leaving every other section as it is."""
-    text = path.read_text() if path.exists() else "# Benchmarks\n"
-    start = text.find(SECTION + "\n")
-    if start < 0:
-        text = text.rstrip("\n") + "\n\n" + section
-    else:
-        end = text.find("\n## ", start + len(SECTION))
-        rest = "" if end < 0 else "\n" + text[end:].lstrip("\n")
-        text = text[:start] + section + rest
-    atomic_write_text(path, text)
-
-
 def bench_pgo(quick: bool = False, json: str | None = None, no_write: bool = False) -> int:
     """CLI handler of ``marvo bench pgo``."""
     torch.set_num_threads(1)
@@ -197,5 +184,5 @@ def bench_pgo(quick: bool = False, json: str | None = None, no_write: bool = Fal
     if json:
         atomic_write_text(json, json_lib.dumps(rows, indent=2))
     if not no_write:
-        write_section(Path(__file__).resolve().parents[3] / "BENCHMARKS.md", section)
+        write_markdown_section(Path(__file__).resolve().parents[3] / "BENCHMARKS.md", section)
     return 0

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from marvo.io.atomic import atomic_write_text
+from marvo.io.atomic import atomic_write_text, write_markdown_section
 from marvo.sim.camera import CameraRig
 from marvo.sim.dive import body_to_world, single_torch_thread, synth_dive
 from marvo.sim.render import cast_view, render_view, shade_view, through_water
@@ -93,16 +93,6 @@ def render_section(results: dict, command: str) -> str:
     return "\n".join(lines)
 
 
-def replace_section(text: str, section: str) -> str:
-    """``text`` with the ``## Simulator`` section replaced by ``section`` (appended when absent)."""
-    lines = text.splitlines(keepends=True)
-    start = next((i for i, l in enumerate(lines) if l.strip() == SECTION), None)
-    if start is None:
-        return text.rstrip("\n") + "\n\n" + section
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
-    return "".join(lines[:start]) + section + ("\n" if end < len(lines) else "") + "".join(lines[end:])
-
-
 def bench_synth(quick: bool = False, json: str | None = None, no_write: bool = False,
                 benchmarks_path: str | os.PathLike = "BENCHMARKS.md",
                 sizes: tuple[tuple[int, int], ...] = ((640, 480), (320, 240))) -> int:
@@ -125,8 +115,6 @@ def bench_synth(quick: bool = False, json: str | None = None, no_write: bool = F
     if json:
         atomic_write_text(json, jsonlib.dumps(results, indent=2))
     if not no_write:
-        path = Path(benchmarks_path)
-        text = path.read_text() if path.is_file() else "# Benchmarks\n"
         command = "nice -n 10 .venv/bin/marvo bench synth" + (" --quick" if quick else "")
-        atomic_write_text(path, replace_section(text, render_section(results, command)))
+        write_markdown_section(benchmarks_path, render_section(results, command))
     return 0
