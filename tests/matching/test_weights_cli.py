@@ -107,6 +107,11 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     assert ckpt["global_step"] == 3
     steps = [int(r["step"]) for r in csv.DictReader(open(out / "training_log.csv")) if r.get("train/total")]
     assert steps == [0, 1, 2]  # the log of the first run survives the resume
+    from marvo.matching.train import RESUME_SEED_STRIDE
+    from marvo.matching.weights import load_meta
+
+    # the resumed part draws new pairs instead of replaying the first part's
+    assert load_meta(out / "marvo-tiny.pt")["stream_seed"] == 1 + RESUME_SEED_STRIDE
     model = load_model(out / "marvo-tiny.pt")
     assert model.para is not None
     path = export_checkpoint(out / "checkpoints" / "last.ckpt", tmp_path / "exp.pt")

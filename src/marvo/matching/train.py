@@ -26,6 +26,8 @@ SCHEDULES = {
 HELD_OUT_SEED = 1_000_000
 
 
+#: a resumed run's pair stream: seed + this x the number of earlier parts of the run
+RESUME_SEED_STRIDE = 1009
 #: share of simulator pairs in the stream relative to planar ones
 SIM_PAIR_WEIGHT = 1.0
 #: each rendered simulator pair is served this many times, alternately as (0, 1) and (1, 0): a render
@@ -103,8 +105,12 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     module = MatcherTraining(conf, stage=stage, max_steps=steps)
     if init is not None and not resume:
         module.model.load_state_dict(load_model(init).state_dict())
-    sources, weights = build_sources(conf["image_size"], seed, list(rgbd), stage)
-    loader = DataLoader(PairStream(sources, weights, seed), batch_size=int(batch_size or schedule["batch_size"]),
+    # a resumed run draws new pairs: the stream restarts with each part, so part k uses seed + k * stride
+    # (without this a resume replayed the first pairs of the run)
+    part = len(list(out.glob("metrics-part*.csv"))) + int((out / "metrics.csv").is_file()) if resume else 0
+    stream_seed = seed + RESUME_SEED_STRIDE * part
+    sources, weights = build_sources(conf["image_size"], stream_seed, list(rgbd), stage)
+    loader = DataLoader(PairStream(sources, weights, stream_seed), batch_size=int(batch_size or schedule["batch_size"]),
                         collate_fn=pair_to_batch, num_workers=0)
     on_gpu = torch.cuda.is_available()
     multi = (devices not in ("auto", "1", 1) and on_gpu) or num_nodes > 1
@@ -133,6 +139,7 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
     if trainer.is_global_zero:
         meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,
+                "stream_seed": stream_seed,
                 "sources": [type(s).__name__ for s in sources], "threads": torch.get_num_threads(),
                 "train_conf": module.train_conf, "host_cpus": os.cpu_count()}
         path = export_model(module.model, out / f"{model}-{preset}.pt", meta, merged_log(out))
