@@ -134,8 +134,8 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     )
     if resume and (out / "metrics.csv").is_file():
         # Lightning's CSV logger starts metrics.csv afresh: keep the earlier part of the log beside it
-        parts = sorted(out.glob("metrics-part*.csv"))
-        (out / "metrics.csv").rename(out / f"metrics-part{len(parts):03d}.csv")
+        # (``part`` counted the earlier metrics-part files plus this metrics.csv)
+        (out / "metrics.csv").rename(out / f"metrics-part{part - 1:03d}.csv")
     trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
     if trainer.is_global_zero:
         meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,

@@ -246,28 +246,24 @@ def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
     import json
     from pathlib import Path
 
-    from scipy.spatial.transform import Rotation
-
     from marvo.io.posegraph import read_pose_graph
     from marvo.io.sequence import Sequence
+    from marvo.odometry.pose_graph import _from7
 
     run = Path(run_dir)
     times = {r["keyframe"]: r["t"] for r in map(json.loads, (run / "log.jsonl").read_text().splitlines())}
     graph = read_pose_graph(run / "pose_graph.g2o")
+    ids = [int(v) for v in graph.ids]
+    loops = [(a, b, m) for (a, b), m in zip(graph.edges, graph.measurements)
+             if not (abs(ids[b] - ids[a]) <= 1 and abs(times[ids[b]] - times[ids[a]]) < LoopConfig.min_time_gap_s)]
     seq = Sequence.open(sequence_path)
-
-    def pose(t):
-        return _groundtruth_camera_poses(seq, np.array([t]), sequence_path)[0]
-
+    # one ground-truth lookup for every keyframe the loops touch
+    T_gt = _groundtruth_camera_poses(seq, np.array([times[i] for i in ids]), sequence_path)
     rows = []
-    for (a, b), m in zip(graph.edges, graph.measurements):
-        ia, ib = int(graph.ids[a]), int(graph.ids[b])
-        if abs(ib - ia) <= 1 and abs(times[ib] - times[ia]) < LoopConfig.min_time_gap_s:
-            continue  # an odometry edge
-        T_meas = np.eye(4)
-        T_meas[:3, :3], T_meas[:3, 3] = Rotation.from_quat(m[3:7]).as_matrix(), m[:3]
-        T_true = np.linalg.inv(pose(times[ia])) @ pose(times[ib])
-        rows.append({"keyframes": (ia, ib), "rotation_error_deg": rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]),
+    for a, b, m in loops:
+        T_meas = _from7(np.asarray(m))
+        T_true = np.linalg.inv(T_gt[a]) @ T_gt[b]
+        rows.append({"keyframes": (ids[a], ids[b]), "rotation_error_deg": rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]),
                      "translation_error_m": float(np.linalg.norm(T_true[:3, 3] - T_meas[:3, 3]))})
     seq.close()
     return rows
