@@ -1,6 +1,7 @@
 """Weights round trip and one-line errors; ``marvo match`` npz outputs; training writes checkpoints,
 every loss term in its log, resumes, and exports loadable weights."""
 import csv
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -96,8 +97,12 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     # planar pairs only: a simulator render costs seconds, and the stream is tested elsewhere
     monkeypatch.setattr(marvo.matching.train, "SIM_PAIR_WEIGHT", 0.0)
 
-    out = tmp_path / "run"
-    assert train_command(model="marvo", preset="tiny", out=str(out), steps=2, seed=1) == 0
+    # the run folder is moved (copied from another machine, say) before it is resumed: Lightning then
+    # versions the checkpoint as last-v1.ckpt unless told not to, and a second resume restarts from step 2
+    monkeypatch.chdir(tmp_path)
+    out = Path("run")
+    assert train_command(model="marvo", preset="tiny", out="run0", steps=2, seed=1) == 0
+    Path("run0").rename(out)
     assert (out / "checkpoints" / "last.ckpt").is_file()
     rows = list(csv.DictReader(open(out / "training_log.csv")))
     logged = {k for r in rows for k, v in r.items() if v}
@@ -112,6 +117,13 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
 
     # the resumed part draws new pairs instead of replaying the first part's
     assert load_meta(out / "marvo-tiny.pt")["stream_seed"] == 1 + RESUME_SEED_STRIDE
+    # a second resume continues from the first resume's state: last.ckpt is overwritten, no last-v1.ckpt
+    assert train_command(model="marvo", preset="tiny", out=str(out), steps=4, resume=True, seed=1) == 0
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["last.ckpt"]
+    assert torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
+    assert load_meta(out / "marvo-tiny.pt")["stream_seed"] == 1 + 2 * RESUME_SEED_STRIDE
+    steps = [int(r["step"]) for r in csv.DictReader(open(out / "training_log.csv")) if r.get("train/total")]
+    assert steps == [0, 1, 2, 3]
     model = load_model(out / "marvo-tiny.pt")
     assert model.para is not None
     path = export_checkpoint(out / "checkpoints" / "last.ckpt", tmp_path / "exp.pt")

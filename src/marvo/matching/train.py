@@ -3,7 +3,8 @@
 Pairs come from the planar-photograph source, the dive simulator (when ``marvo.sim.render`` is
 installed) and any ``--rgbd`` folders rendered underwater. Lightning runs the loop: CPU here, DDP across
 ``--devices``/``--num-nodes`` and 16-bit mixed precision on GPUs. ``OUT/checkpoints/last.ckpt`` is written
-every ``checkpoint_every`` steps (``--resume`` continues from it); at the end the model is exported to
+every ``checkpoint_every`` steps and overwritten on resume (Lightning's default would write
+``last-v1.ckpt`` beside it, and a second ``--resume`` would restart from the first part's state); at the end the model is exported to
 ``OUT/<model>-<preset>.pt`` with its config and ``OUT/metrics.csv`` training log.
 """
 from __future__ import annotations
@@ -124,7 +125,7 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
         logger=CSVLogger(str(out), name="", version=""),
         callbacks=[
             ModelCheckpoint(dirpath=str(out / "checkpoints"), every_n_train_steps=schedule["checkpoint_every"],
-                            save_last=True, save_top_k=0),
+                            save_last=True, save_top_k=0, enable_version_counter=False),
             TQDMProgressBar(refresh_rate=1),
         ],
         log_every_n_steps=1,
