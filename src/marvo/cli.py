@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import inspect
 import sys
 
 from marvo.errors import MarvoError
@@ -146,6 +147,13 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quick", action="store_true")
     s.add_argument("--json", default=None)
     s.add_argument("--no-write", action="store_true", help="do not update BENCHMARKS.md")
+    m = s.add_argument_group("matching only")
+    m.add_argument("--pairs", type=int, default=None, help="generated pairs per simulated split (default 48)")
+    m.add_argument("--matchers", default=None, help="comma-separated subset of the matchers to run")
+    m.add_argument("--weights", action="append", default=None, metavar="LABEL=PATH",
+                   help="also run these weights (exported .pt or Lightning last.ckpt) as matcher LABEL; repeatable")
+    m.add_argument("--validation", action="store_true",
+                   help="score on validation pairs (training seed range) to choose checkpoints; writes no BENCHMARKS.md")
     s.set_defaults(_handler="bench")
     return p
 
@@ -166,11 +174,17 @@ def main(argv: list[str] | None = None) -> int:
     if target is None:
         parser.print_help()
         return 2
-    if target == "bench":
-        target = _BENCH[kwargs.pop("what")]
+    what = kwargs.pop("what", None) if target == "bench" else None
+    if what is not None:
+        target = _BENCH[what]
     module, func = target.split(":")
     try:
         fn = getattr(importlib.import_module(module), func)
+        if what is not None:  # the bench options one kind of bench does not take: unset, or an error
+            accepted = inspect.signature(fn).parameters
+            for key in [k for k in kwargs if k not in accepted]:
+                if kwargs.pop(key) not in (None, False):
+                    raise MarvoError(f"--{key.replace('_', '-')} applies to `marvo bench matching` only, not `marvo bench {what}`")
         rc = fn(**kwargs)
     except MarvoError as e:
         print(f"marvo: error: {e}", file=sys.stderr)

@@ -123,3 +123,33 @@ def test_degenerate_matches_count_as_a_failed_pose(kinect_pair):
 
     r = evaluate_pair(Collinear(), kinect_pair)
     assert r["matches"] == 30 and r["error"] > 5.0  # no crash, and no false success
+
+
+def test_validation_run_scores_user_weights_on_pairs_apart_from_the_held_out_split(tmp_path, monkeypatch):
+    from marvo.cli import main
+    from marvo.eval.bench_matching import held_out_pairs, parse_weights, run_benchmark
+    from marvo.matching.para_loftr import PARALoFTR
+    from marvo.matching.presets import build_config
+    from marvo.matching.weights import export_model
+
+    monkeypatch.setenv("MARVO_CACHE", str(tmp_path / "cache"))
+    val = next(held_out_pairs("sim-clear", 1, validation=True))
+    test = next(held_out_pairs("sim-clear", 1))
+    assert not np.allclose(val["image0"], test["image0"])
+    with pytest.raises(MarvoError, match="no validation split"):
+        next(held_out_pairs("rgbd-real", 1, validation=True))
+
+    torch.manual_seed(0)
+    path = export_model(PARALoFTR(build_config("tiny", "marvo")), tmp_path / "t.pt", {"steps": 7})
+    res = run_benchmark(True, matchers=("orb",), pairs=1, validation=True, weights={"mine": str(path)}, timing=False)
+    assert set(res["matchers"]) == {"orb", "mine"} and res["matchers"]["mine"]["trained_steps"] == 7
+    assert set(res["matchers"]["orb"]["splits"]) == {"sim-clear", "sim-coastal", "sim-turbid"}  # no RGB-D in validation
+    section = markdown_section(res, "marvo bench matching --validation")
+    assert "validation run" in section and "s/pair" not in section and "Targets" not in section
+
+    assert parse_weights(["a=b=c", "x=/p"]) == {"a": "b=c", "x": "/p"}
+    with pytest.raises(MarvoError, match="LABEL=PATH"):
+        parse_weights(["nolabel"])
+    # a matching-only option on another bench is a one-line error, not a TypeError
+    assert main(["bench", "pgo", "--weights", "a=b", "--no-write"]) == 2
+    assert main(["bench", "matching", "--weights", f"w={tmp_path / 'missing.pt'}", "--no-write"]) == 2

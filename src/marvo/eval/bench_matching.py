@@ -8,6 +8,11 @@ Generated pairs come from the dive simulator (3D relief), not from the planar tr
 planar scene makes the essential matrix ambiguous (two poses explain the matches), so its pose
 errors would measure the ambiguity rather than the matcher.
 Results go to ``--json`` and to the ``## Matching`` section of BENCHMARKS.md (unless ``--no-write``).
+
+``--validation`` scores on pairs from ``VALIDATION_SEED`` (inside the training seed range, never a
+training run's stream unless asked for) and writes nothing to BENCHMARKS.md: it is for choosing a
+checkpoint or a threshold without looking at the held-out split. ``--weights LABEL=PATH`` adds any
+exported weights file or Lightning checkpoint as a matcher called LABEL.
 """
 from __future__ import annotations
 
@@ -30,20 +35,28 @@ GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", 
 MATCHERS = ("orb", "sift", "xfeat", "loftr", "marvo-nophys", "marvo")
 KINECT = ("rgbd_slambook/kinect_5frames", (518.0, 519.0, 325.5, 253.5))
 SECTION = "## Matching"
+#: generated pairs per simulated split in a full run (each split's AUC rests on this many pairs)
+PAIRS_PER_SPLIT = 48
+#: first seed of the validation pairs (one per water group): below the held-out range, far from the
+#: training streams (seed + 1009 x part for small seeds)
+VALIDATION_SEED = 999_000
 
 
 def _uint8(img: np.ndarray) -> np.ndarray:
     return np.clip(np.round(img * 255.0), 0, 255).astype(np.uint8)
 
 
-def held_out_pairs(split: str, n: int):
+def held_out_pairs(split: str, n: int, validation: bool = False):
     """Yield ``n`` held-out pairs of ``split`` (``sim-<group>`` or ``rgbd-real``; ``planar-<group>`` for
-    correspondence checks only, see the module docstring)."""
+    correspondence checks only, see the module docstring); with ``validation`` the generated pairs come
+    from ``VALIDATION_SEED`` instead (there are no validation RGB-D frames)."""
     from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
     from marvo.matching.sim_pairs import SimPairSource
     from marvo.matching.train import HELD_OUT_SEED
 
     kind, group = split.split("-", 1)
+    if kind == "rgbd" and validation:
+        raise MarvoError("the real RGB-D frames have no validation split; score them in the full benchmark only")
     if kind == "rgbd":
         root = _kinect_root()
         src = RGBDPairSource(root, (320, 240), HELD_OUT_SEED, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
@@ -53,7 +66,7 @@ def held_out_pairs(split: str, n: int):
             yield src.pair(*combos[k], water_type=types[k % len(types)])
         return
     types = GROUPS[group]
-    seed = HELD_OUT_SEED + list(GROUPS).index(group)
+    seed = (VALIDATION_SEED if validation else HELD_OUT_SEED) + list(GROUPS).index(group)
     src = (SimPairSource if kind == "sim" else PlanarPairSource)((320, 240), seed, water_types=types)
     for _ in range(n):
         yield src.sample()
@@ -71,16 +84,16 @@ def _source_digest() -> str:
     return h.hexdigest()[:16]
 
 
-def cached_pairs(split: str, n: int, cache_dir: Path | None):
+def cached_pairs(split: str, n: int, cache_dir: Path | None, validation: bool = False):
     """``held_out_pairs`` through an on-disk cache (``$MARVO_CACHE/bench_pairs``, default ~/.cache/marvo),
     keyed by split, count and the pair-making code; one pair in memory at a time."""
     if cache_dir is None:
-        yield from held_out_pairs(split, n)
+        yield from held_out_pairs(split, n, validation)
         return
-    folder = cache_dir / f"{split}-{n}-{_source_digest()}"
+    folder = cache_dir / f"{'val-' if validation else ''}{split}-{n}-{_source_digest()}"
     files = [folder / f"{k:03d}.npz" for k in range(n)]
     if not all(f.is_file() for f in files):
-        for k, pair in enumerate(held_out_pairs(split, n)):
+        for k, pair in enumerate(held_out_pairs(split, n, validation)):
             atomic_save_npz(files[k], compressed=False, **{key: np.asarray(v) for key, v in pair.items()})
     for f in files:
         if f.is_file():
@@ -160,9 +173,12 @@ def preset_costs(quick: bool) -> dict:
     return costs
 
 
-def load_matchers(names) -> tuple[dict, dict]:
-    """The matchers that load here; the others with the one-line reason."""
+def load_matchers(names, weights: dict[str, str] | None = None) -> tuple[dict, dict]:
+    """The matchers that load here (``names`` from the registry, then ``weights``: label -> weights file
+    or Lightning checkpoint); the others with the one-line reason."""
     from marvo.matching import get_matcher
+    from marvo.matching.learned import LearnedMatcher
+    from marvo.matching.weights import load_model
 
     loaded, missing = {}, {}
     for name in names:
@@ -170,29 +186,45 @@ def load_matchers(names) -> tuple[dict, dict]:
             loaded[name] = get_matcher(name)
         except MarvoError as e:
             missing[name] = str(e)
+    for label, path in (weights or {}).items():
+        loaded[label] = LearnedMatcher(load_model(path))  # a file the user named: its error stops the run
     return loaded, missing
 
 
-def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
+def parse_weights(items) -> dict[str, str]:
+    """``--weights LABEL=PATH`` options as a dict; a malformed item is a one-line error."""
+    out = {}
+    for item in items or ():
+        label, sep, path = item.partition("=")
+        if not sep or not label or not path:
+            raise MarvoError(f"--weights {item!r}: write LABEL=PATH, e.g. marvo@12k=runs/marvo/checkpoints/last.ckpt")
+        out[label] = path
+    return out
+
+
+def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None = None, validation: bool = False,
+                  weights: dict[str, str] | None = None, timing: bool = True) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
     import torch
 
-    # 16 generated pairs per water group; the RGB-D split has 5 frames, 10 pairs
-    per_split = 2 if quick else 16
-    splits = splits or [f"sim-{g}" for g in GROUPS] + ["rgbd-real"]
+    # PAIRS_PER_SPLIT generated pairs per water group; the RGB-D split has 5 frames, 10 pairs
+    per_split = int(pairs or (2 if quick else PAIRS_PER_SPLIT))
+    if per_split <= 0:
+        raise MarvoError(f"--pairs {per_split}: must be positive")
+    splits = splits or [f"sim-{g}" for g in GROUPS] + ([] if validation else ["rgbd-real"])
     cache = Path(os.environ.get("MARVO_CACHE", "~/.cache/marvo")).expanduser() / "bench_pairs"
-    loaded, missing = load_matchers(matchers)
+    loaded, missing = load_matchers(matchers, weights)
     rows: dict[str, dict[str, list]] = {m: {} for m in loaded}
     timing_pairs = []
     load_before = os.getloadavg()[0]
     for split in splits:
-        n = 10 if split == "rgbd-real" and not quick else per_split
-        for pair in tqdm(cached_pairs(split, n, cache), total=n, desc=f"bench matching {split}", unit="pair"):
+        n = min(10, per_split) if split == "rgbd-real" and quick else (10 if split == "rgbd-real" else per_split)
+        for pair in tqdm(cached_pairs(split, n, cache, validation), total=n, desc=f"bench matching {split}", unit="pair"):
             if len(timing_pairs) < 3:
                 timing_pairs.append(pair)
             for name, m in loaded.items():
                 rows[name].setdefault(split, []).append(evaluate_pair(m, pair))
-    results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "quick": quick,
+    results = {"when": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"), "quick": quick, "validation": validation,
                "torch_threads": torch.get_num_threads(), "missing": missing, "matchers": {},
                "load_average": round(max(load_before, os.getloadavg()[0]), 1)}
     for name, m in loaded.items():
@@ -205,16 +237,18 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None) -> dict:
                 "matches": float(np.mean([e["matches"] for e in evals])),
                 "inlier_ratio": float(np.mean([e["inlier_ratio"] for e in evals])),
             }
-        reps = 1 if quick else 2
-        entry["seconds_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps)
-        entry["seconds_640x480"] = time_matcher(m, timing_pairs, (640, 480), reps)
         if hasattr(m, "model"):
             entry["working_size"] = "x".join(map(str, m.size))
-            entry["seconds_shipped_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps, native=False)
-        if hasattr(m, "model"):
             entry["trained_steps"] = getattr(m.model, "meta", {}).get("steps")
+        if timing:
+            reps = 1 if quick else 2
+            entry["seconds_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps)
+            entry["seconds_640x480"] = time_matcher(m, timing_pairs, (640, 480), reps)
+            if hasattr(m, "model"):
+                entry["seconds_shipped_320x240"] = time_matcher(m, timing_pairs, (320, 240), reps, native=False)
         results["matchers"][name] = entry
-    results["presets"] = preset_costs(quick)
+    if timing:
+        results["presets"] = preset_costs(quick)
     return results
 
 
@@ -222,25 +256,29 @@ def markdown_section(results: dict, command: str) -> str:
     """The ``## Matching`` section of BENCHMARKS.md for ``results``."""
     ms = results["matchers"]
     splits = list(next(iter(ms.values()))["splits"]) if ms else []
-    lines = [SECTION, "", f"Measured {results['when']} with `{command}` ({'quick' if results['quick'] else 'full'} run, "
+    timed = bool(ms) and all("seconds_320x240" in e for e in ms.values())
+    kind = "validation" if results.get("validation") else ("quick" if results["quick"] else "full")
+    lines = [SECTION, "", f"Measured {results['when']} with `{command}` ({kind} run, "
              f"{results['torch_threads']} torch threads, 2 CPU cores shared with other jobs: load average "
              f"{results.get('load_average', '?')}, so times are upper bounds). Pose AUC@5/10/20 (%) from "
              "essential matrix + RANSAC at 0.5 px (LoFTR's protocol); pairs per split in brackets.", ""]
     lines.append("| matcher | params | " + " | ".join(f"{s} ({ms[next(iter(ms))]['splits'][s]['pairs']})" for s in splits)
-                 + " | s/pair 320x240 wall (CPU), 1 thread | s/pair 640x480 wall (CPU), 1 thread "
-                 "| as shipped: working size, s/pair on 320x240 inputs |")
-    lines.append("|---" * (len(splits) + 5) + "|")
+                 + (" | s/pair 320x240 wall (CPU), 1 thread | s/pair 640x480 wall (CPU), 1 thread "
+                    "| as shipped: working size, s/pair on 320x240 inputs |" if timed else " |"))
+    lines.append("|---" * (len(splits) + (5 if timed else 2)) + "|")
     for name, e in ms.items():
         cells = ["/".join(f"{a:.1f}" for a in e["splits"][s]["auc"]) for s in splits]
-        lines.append(f"| {name} | {e['parameters'] / 1e6:.2f} M | " + " | ".join(cells)
-                     + f" | {_t(e['seconds_320x240'])} | {_t(e['seconds_640x480'])} | "
-                     + (f"{e['working_size']}: {_t(e['seconds_shipped_320x240'])} |" if "working_size" in e else "native |"))
+        row = f"| {name} | {e['parameters'] / 1e6:.2f} M | " + " | ".join(cells) + " |"
+        if timed:
+            row += (f" {_t(e['seconds_320x240'])} | {_t(e['seconds_640x480'])} | "
+                    + (f"{e['working_size']}: {_t(e['seconds_shipped_320x240'])} |" if "seconds_shipped_320x240" in e else "native |"))
+        lines.append(row)
     lines += ["", "Matches per pair / RANSAC inlier ratio:", "",
               "| matcher | " + " | ".join(splits) + " |", "|---" * (len(splits) + 1) + "|"]
     for name, e in ms.items():
         lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['matches']:.0f} / {e['splits'][s]['inlier_ratio']:.2f}"
                                                    for s in splits) + " |")
-    targets = target_lines(results)
+    targets = target_lines(results) if timed and not results.get("validation") else []
     if targets:
         lines += ["", "Targets of issue 3, read off the tables above (ties, e.g. 0.0 vs 0.0, count as not beaten):", ""] + targets
     if results.get("presets"):
@@ -291,16 +329,27 @@ def _t(t: dict) -> str:
     return f"{t['wall']:.3f} ({t['cpu']:.3f})"
 
 
-def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md") -> int:
-    """CLI handler of ``marvo bench matching``."""
-    command = "marvo bench matching" + (" --quick" if quick else "")
-    results = run_benchmark(quick)
+def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str | Path = "BENCHMARKS.md",
+                   pairs=None, matchers=None, weights=None, validation=False) -> int:
+    """CLI handler of ``marvo bench matching [--quick] [--pairs N] [--matchers A,B] [--weights LABEL=PATH]
+    [--validation]``; a validation run, or one with ``--weights`` or a ``--matchers`` subset, does not
+    write BENCHMARKS.md (its table would not be the benchmark's)."""
+    names = MATCHERS if matchers is None else tuple(n.strip() for n in matchers.split(",") if n.strip())
+    extra = parse_weights(weights)
+    command = "marvo bench matching" + (" --quick" if quick else "") + (f" --pairs {pairs}" if pairs else "") \
+        + (f" --matchers {','.join(names)}" if matchers is not None else "") \
+        + "".join(f" --weights {k}={v}" for k, v in extra.items()) + (" --validation" if validation else "")
+    results = run_benchmark(quick, matchers=names, pairs=pairs, validation=validation, weights=extra,
+                            timing=not validation)
     if not results["matchers"]:
         raise MarvoError("no matcher could be loaded; see `marvo match --help` and install the shipped weights")
     section = markdown_section(results, command)
     print(section)
     if json:
         atomic_write_text(json, jsonlib.dumps(results, indent=1) + "\n")
-    if not no_write:
+    official = not (validation or extra or matchers is not None or (pairs and not quick and int(pairs) != PAIRS_PER_SPLIT))
+    if not no_write and official:
         write_markdown_section(benchmarks_path, section)
+    elif not no_write:
+        print("marvo: not written to BENCHMARKS.md (validation, --weights, --matchers or --pairs run)")
     return 0
