@@ -32,7 +32,7 @@ from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error
 from marvo.io.atomic import atomic_save_npz, atomic_write_text, write_markdown_section
 
 GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
-MATCHERS = ("orb", "sift", "xfeat", "loftr", "marvo-nophys", "marvo")
+MATCHERS = ("orb", "sift", "xfeat", "xfeat-lg", "loftr", "marvo-nophys", "marvo")
 KINECT = ("rgbd_slambook/kinect_5frames", (518.0, 519.0, 325.5, 253.5))
 SECTION = "## Matching"
 #: generated pairs per simulated split in a full run (each split's AUC rests on this many pairs)
@@ -120,9 +120,10 @@ def evaluate_pair(matcher, pair) -> dict:
     except cv2.error:  # OpenCV's 5-point solver asserts on degenerate sets (e.g. all matches collinear)
         est = None
     if est is None:
-        return {"matches": n, "inlier_ratio": 0.0, "error": float("inf")}
+        return {"matches": n, "inlier_ratio": 0.0, "error": float("inf"), "err_R": float("inf"), "err_t": float("inf")}
     err_R, err_t = relative_pose_error(T[:3, :3], T[:3, 3], est.R, est.t)
-    return {"matches": n, "inlier_ratio": est.num_inliers / max(n, 1), "error": max(err_R, err_t)}
+    return {"matches": n, "inlier_ratio": est.num_inliers / max(n, 1), "error": max(err_R, err_t),
+            "err_R": err_R, "err_t": err_t}
 
 
 def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int, native: bool = True) -> dict:
@@ -236,6 +237,9 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None
                 "auc": [round(100 * a, 1) for a in pose_auc(errors, (5, 10, 20))],
                 "matches": float(np.mean([e["matches"] for e in evals])),
                 "inlier_ratio": float(np.mean([e["inlier_ratio"] for e in evals])),
+                # medians in degrees (a failed pose counts as infinite): which half of the pose fails
+                "median_err_R": float(np.median([e["err_R"] for e in evals])),
+                "median_err_t": float(np.median([e["err_t"] for e in evals])),
             }
         if hasattr(m, "model"):
             entry["working_size"] = "x".join(map(str, m.size))
@@ -278,6 +282,12 @@ def markdown_section(results: dict, command: str) -> str:
     for name, e in ms.items():
         lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['matches']:.0f} / {e['splits'][s]['inlier_ratio']:.2f}"
                                                    for s in splits) + " |")
+    if all("median_err_R" in e["splits"][s] for e in ms.values() for s in splits):
+        lines += ["", "Median rotation / translation-direction error (deg; inf: no pose on most pairs):", "",
+                  "| matcher | " + " | ".join(splits) + " |", "|---" * (len(splits) + 1) + "|"]
+        for name, e in ms.items():
+            lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['median_err_R']:.1f} / {e['splits'][s]['median_err_t']:.1f}"
+                                                       for s in splits) + " |")
     targets = target_lines(results) if timed and not results.get("validation") else []
     if targets:
         lines += ["", "Targets of issue 3, read off the tables above (ties, e.g. 0.0 vs 0.0, count as not beaten):", ""] + targets
@@ -304,7 +314,7 @@ def target_lines(results: dict) -> list[str]:
         out.append(f"- marvo vs loftr (same budget), turbid AUC@5: {auc5('marvo', 'sim-turbid'):.1f} vs "
                    f"{auc5('loftr', 'sim-turbid'):.1f} ({d:+.1f}; target +5): {'met' if d >= 5 else 'MISSED'}.")
     if "marvo" in ms:
-        for base in ("orb", "sift", "xfeat"):
+        for base in ("orb", "sift", "xfeat", "xfeat-lg"):
             if base not in ms:
                 continue
             worse = [sp for sp in ms["marvo"]["splits"] if auc5("marvo", sp) <= auc5(base, sp)]

@@ -36,6 +36,12 @@ def _xfeat(**kw) -> Matcher:
     return XFeatMatcher(**kw)
 
 
+def _xfeat_lg(**kw) -> Matcher:
+    from marvo.matching.pretrained import XFeatLightGlueMatcher
+
+    return XFeatLightGlueMatcher(**kw)
+
+
 MATCHERS: dict[str, Callable[..., Matcher]] = {
     "orb": _orb,
     "sift": _sift,
@@ -43,11 +49,12 @@ MATCHERS: dict[str, Callable[..., Matcher]] = {
     "marvo": _learned("marvo"),
     "marvo-nophys": _learned("marvo-nophys"),
     "xfeat": _xfeat,
+    "xfeat-lg": _xfeat_lg,
 }
 
 
 def list_matchers() -> list[str]:
-    """Every registered matcher name (``xfeat`` needs the optional ``baselines`` extra)."""
+    """Every registered matcher name (``xfeat``, ``xfeat-lg`` need the optional ``baselines`` extra)."""
     return list(MATCHERS)
 
 
