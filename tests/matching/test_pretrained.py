@@ -43,3 +43,12 @@ def test_pretrained_degenerate_inputs_give_no_matches(name, clear_pair):
     assert len(m.match(img, img[:8, :8])["keypoints0"]) == 0
     out = m.match(img, img[..., 0])  # grayscale against colour
     assert len(out["keypoints0"]) > 100
+
+
+def test_rgbd_pose_check_reports_each_pair():
+    from marvo.eval.bench_matching import rgbd_pose_check
+
+    rows = rgbd_pose_check()  # tests/data holds frames 0 and 1 when ../shared is absent
+    first = rows[0]
+    assert first["pair"] == "0-1" and first["matches"] > 100 and abs(first["turn_deg"] - 25.5) < 0.1
+    assert first["err_R"] < 3.0 and len(first["warp_offset_px"]) == 2

@@ -363,3 +363,45 @@ def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str 
     elif not no_write:
         print("marvo: not written to BENCHMARKS.md (validation, --weights, --matchers or --pairs run)")
     return 0
+
+
+def rgbd_pose_check(matcher: str = "xfeat-lg", pairs=((0, 1), (1, 2), (2, 3), (3, 4), (0, 2))) -> list[dict]:
+    """How well the RGB-D frames' poses agree with a good matcher in clear water: per pair the rotation
+    and translation-direction errors of its essential-matrix pose (1 px) and the median offset (px)
+    between its matches and where depth + pose send them. A consistent offset is the poses' error."""
+    import torch
+
+    from marvo.matching import get_matcher
+    from marvo.matching.pairs import RGBDPairSource
+    from marvo.matching.supervision import warp_points
+
+    root = _kinect_root()
+    src = RGBDPairSource(root, (320, 240), 0, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
+    m = get_matcher(matcher)
+    t = lambda a: torch.from_numpy(np.asarray(a, np.float32))[None]  # noqa: E731
+    rows = []
+    for i, j in pairs:
+        if j >= len(src.frames):
+            continue
+        p = src.pair(i, j, water_type="I")
+        r = m.match(_uint8(p["image0"]), _uint8(p["image1"]))
+        K, T = p["K"].astype(np.float64), p["T_0to1"].astype(np.float64)
+        est = estimate_relative_pose(r["keypoints0"], r["keypoints1"], K, K, thresh_px=1.0)
+        err_R, err_t = relative_pose_error(T[:3, :3], T[:3, 3], est.R, est.t) if est is not None else (np.inf, np.inf)
+        valid, warped = warp_points(t(r["keypoints0"]), t(p["depth0"]), t(p["depth1"]), t(p["T_0to1"]), t(p["K"]), t(p["K"]))
+        off = np.median((r["keypoints1"] - warped[0].numpy())[valid[0].numpy()], axis=0)
+        turn = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1)))
+        rows.append({"pair": f"{i}-{j}", "matches": len(r["keypoints0"]), "turn_deg": turn, "err_R": err_R, "err_t": err_t,
+                     "warp_offset_px": off.tolist()})
+    return rows
+
+
+if __name__ == "__main__":
+    import sys
+
+    if sys.argv[1:] != ["--check-rgbd-poses"]:
+        sys.exit("usage: python -m marvo.eval.bench_matching --check-rgbd-poses")
+    print("pair  matches  turn(deg)  err_R(deg)  err_t(deg)  median warp offset (px)")
+    for r in rgbd_pose_check():
+        print(f"{r['pair']:5} {r['matches']:7d} {r['turn_deg']:10.1f} {r['err_R']:11.2f} {r['err_t']:11.2f}  "
+              f"({r['warp_offset_px'][0]:+.1f}, {r['warp_offset_px'][1]:+.1f})")
