@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     m = s.add_argument_group("matching only")
     m.add_argument("--pairs", type=int, default=None, help="generated pairs per simulated split (default 48)")
     m.add_argument("--matchers", default=None, help="comma-separated subset of the matchers to run")
-    m.add_argument("--weights", action="append", default=None, metavar="LABEL=PATH",
+    m.add_argument("--weights", action="append", default=None, metavar="LABEL=PATH[,threshold=T][,resolution=WxH]",
                    help="also run these weights (exported .pt or Lightning last.ckpt) as matcher LABEL; repeatable")
     m.add_argument("--validation", action="store_true",
                    help="score on validation pairs (training seed range) to choose checkpoints; writes no BENCHMARKS.md")

@@ -141,15 +141,18 @@ def test_validation_run_scores_user_weights_on_pairs_apart_from_the_held_out_spl
 
     torch.manual_seed(0)
     path = export_model(PARALoFTR(build_config("tiny", "marvo")), tmp_path / "t.pt", {"steps": 7})
-    res = run_benchmark(True, matchers=("orb",), pairs=1, validation=True, weights={"mine": str(path)}, timing=False)
-    assert set(res["matchers"]) == {"orb", "mine"} and res["matchers"]["mine"]["trained_steps"] == 7
+    res = run_benchmark(True, matchers=("orb",), pairs=1, validation=True, timing=False,
+                        weights={"mine": str(path), **parse_weights([f"big={path},threshold=0.05,resolution=192x144"])})
+    assert set(res["matchers"]) == {"orb", "mine", "big"} and res["matchers"]["mine"]["trained_steps"] == 7
+    assert res["matchers"]["big"]["working_size"] == "192x144" and res["matchers"]["mine"]["working_size"] == "160x120"
     assert set(res["matchers"]["orb"]["splits"]) == {"sim-clear", "sim-coastal", "sim-turbid"}  # no RGB-D in validation
     section = markdown_section(res, "marvo bench matching --validation")
     assert "validation run" in section and "s/pair" not in section and "Targets" not in section
 
-    assert parse_weights(["a=b=c", "x=/p"]) == {"a": "b=c", "x": "/p"}
-    with pytest.raises(MarvoError, match="LABEL=PATH"):
-        parse_weights(["nolabel"])
+    assert parse_weights(["a=b=c", "x=/p,threshold=0.1"]) == {"a": {"path": "b=c"}, "x": {"path": "/p", "threshold": 0.1}}
+    for bad in (["nolabel"], ["a=/p,threshold=high"], ["a=/p,resolution=320"], ["a=/p,colour=1"]):
+        with pytest.raises(MarvoError, match="LABEL=PATH"):
+            parse_weights(bad)
     # a matching-only option on another bench is a one-line error, not a TypeError
     assert main(["bench", "pgo", "--weights", "a=b", "--no-write"]) == 2
     assert main(["bench", "matching", "--weights", f"w={tmp_path / 'missing.pt'}", "--no-write"]) == 2

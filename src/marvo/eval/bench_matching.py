@@ -174,9 +174,10 @@ def preset_costs(quick: bool) -> dict:
     return costs
 
 
-def load_matchers(names, weights: dict[str, str] | None = None) -> tuple[dict, dict]:
-    """The matchers that load here (``names`` from the registry, then ``weights``: label -> weights file
-    or Lightning checkpoint); the others with the one-line reason."""
+def load_matchers(names, weights: dict[str, dict] | None = None) -> tuple[dict, dict]:
+    """The matchers that load here (``names`` from the registry, then ``weights``: label -> ``{"path":
+    weights file or Lightning checkpoint, "threshold": ..., "resolution": (W, H)}``, the last two
+    optional); the others with the one-line reason."""
     from marvo.matching import get_matcher
     from marvo.matching.learned import LearnedMatcher
     from marvo.matching.weights import load_model
@@ -187,19 +188,38 @@ def load_matchers(names, weights: dict[str, str] | None = None) -> tuple[dict, d
             loaded[name] = get_matcher(name)
         except MarvoError as e:
             missing[name] = str(e)
-    for label, path in (weights or {}).items():
-        loaded[label] = LearnedMatcher(load_model(path))  # a file the user named: its error stops the run
+    for label, spec in (weights or {}).items():
+        spec = {"path": spec} if isinstance(spec, (str, Path)) else spec
+        # a file the user named: its error stops the run
+        loaded[label] = LearnedMatcher(load_model(spec["path"]), threshold=spec.get("threshold"),
+                                       resolution=spec.get("resolution"))
     return loaded, missing
 
 
-def parse_weights(items) -> dict[str, str]:
-    """``--weights LABEL=PATH`` options as a dict; a malformed item is a one-line error."""
+def parse_weights(items) -> dict[str, dict]:
+    """``--weights LABEL=PATH[,threshold=T][,resolution=WxH]`` options as label -> spec; a malformed
+    item is a one-line error."""
     out = {}
+    usage = "write LABEL=PATH[,threshold=T][,resolution=WxH], e.g. marvo@12k=runs/marvo/checkpoints/last.ckpt,threshold=0.1"
     for item in items or ():
-        label, sep, path = item.partition("=")
+        label, sep, rest = item.partition("=")
+        path, *opts = rest.split(",")
         if not sep or not label or not path:
-            raise MarvoError(f"--weights {item!r}: write LABEL=PATH, e.g. marvo@12k=runs/marvo/checkpoints/last.ckpt")
-        out[label] = path
+            raise MarvoError(f"--weights {item!r}: {usage}")
+        spec: dict = {"path": path}
+        for opt in opts:
+            key, _, value = opt.partition("=")
+            try:
+                if key == "threshold":
+                    spec["threshold"] = float(value)
+                elif key == "resolution":
+                    w, h = value.lower().split("x")
+                    spec["resolution"] = (int(w), int(h))
+                else:
+                    raise ValueError(key)
+            except ValueError:
+                raise MarvoError(f"--weights {item!r}: bad option {opt!r}; {usage}")
+        out[label] = spec
     return out
 
 
@@ -348,7 +368,7 @@ def bench_matching(quick=False, json=None, no_write=False, benchmarks_path: str 
     extra = parse_weights(weights)
     command = "marvo bench matching" + (" --quick" if quick else "") + (f" --pairs {pairs}" if pairs else "") \
         + (f" --matchers {','.join(names)}" if matchers is not None else "") \
-        + "".join(f" --weights {k}={v}" for k, v in extra.items()) + (" --validation" if validation else "")
+        + "".join(f" --weights {w}" for w in weights or ()) + (" --validation" if validation else "")
     results = run_benchmark(quick, matchers=names, pairs=pairs, validation=validation, weights=extra,
                             timing=not validation)
     if not results["matchers"]:
