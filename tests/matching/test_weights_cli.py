@@ -30,6 +30,40 @@ def test_export_load_round_trip(tmp_path):
     assert (tmp_path / "m.json").is_file()
 
 
+def test_working_size_is_recorded_and_used_without_touching_the_weights(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from marvo.matching.learned import LearnedMatcher
+    from marvo.matching.weights import load_meta, set_working_size
+
+    torch.manual_seed(0)
+    path = export_model(PARALoFTR(build_config("tiny", "marvo", image_size=(96, 72))).eval(), tmp_path / "m.pt", {"steps": 3})
+    before = load_model(path).state_dict()
+    assert LearnedMatcher(load_model(path)).size == (96, 72)  # the training size
+    r = subprocess.run([sys.executable, "-m", "marvo.matching.weights", str(path), "--working-size", "192x144"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert load_meta(path) == {"steps": 3, "working_size": [192, 144]}
+    assert json.loads((tmp_path / "m.json").read_text())["meta"]["working_size"] == [192, 144]
+    back = load_model(path)
+    assert all(torch.equal(v, back.state_dict()[k]) for k, v in before.items())
+    assert LearnedMatcher(back).size == (192, 144) and back.conf["image_size"] == (96, 72)
+    assert LearnedMatcher(back, resolution=(64, 48)).size == (64, 48)  # an explicit size still wins
+    out = LearnedMatcher(back).match(np.zeros((240, 320, 3), np.uint8) + 1, np.zeros((240, 320, 3), np.uint8))
+    assert len(out["keypoints0"]) == 0
+    set_working_size(path, None)
+    assert "working_size" not in load_meta(path)
+    with pytest.raises(MarvoError, match="multiples of 8"):
+        set_working_size(path, (100, 75))
+    with pytest.raises(MarvoError, match="missing"):
+        set_working_size(tmp_path / "none.pt", (64, 48))
+    r = subprocess.run([sys.executable, "-m", "marvo.matching.weights", str(path), "--working-size", "big"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "WxH" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_missing_corrupt_and_incompatible_weights_raise_one_line_errors(tmp_path):
     with pytest.raises(MarvoError, match="missing"):
         load_model(tmp_path / "none.pt")

@@ -28,14 +28,15 @@ class LearnedMatcher(Matcher):
     """A ``PARALoFTR`` (with or without PARA) as a ``Matcher``; ``threshold`` filters coarse confidence."""
 
     def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None):
-        """``resolution`` (W, H) overrides the preset's working size (the weights run at any size)."""
+        """``resolution`` (W, H) overrides the working size: the weights' ``meta["working_size"]`` if set,
+        else the size they were trained at (the weights run at any size)."""
         self.model = model.eval()
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
         # slower (measured: 5.8 s vs 0.29 s per 320x240 pair); flushing them to zero does not change matches
         torch.set_flush_denormal(True)
         if threshold is not None:
             self.model.coarse_matching.thr = float(threshold)
-        self.size = tuple(resolution or model.conf["image_size"])
+        self.size = tuple(resolution or getattr(model, "meta", {}).get("working_size") or model.conf["image_size"])
 
     @classmethod
     def from_shipped(cls, model: str, preset: str = "small", weights: str | Path | None = None, **kw) -> "LearnedMatcher":

@@ -3,6 +3,10 @@
 A weights file is a ``torch.save`` dict ``{"format": 1, "conf": model_conf, "state_dict": fp16 tensors,
 "meta": {...}}``; ``<name>.json`` beside it repeats the config and meta for people, and
 ``<name>.log.csv`` is the training log. Shipped files live in ``marvo/weights/matcher/``.
+
+``conf["image_size"]`` is the size the model was trained at; ``meta["working_size"]`` (optional) the
+size the matcher resizes inputs to when it runs, chosen on the validation split
+(``python -m marvo.matching.weights FILE --working-size WxH`` sets it).
 """
 from __future__ import annotations
 
@@ -97,3 +101,47 @@ def export_checkpoint(ckpt_path: str | Path, dest: str | Path, log_csv: str | Pa
     meta = {"model": conf.get("model"), "preset": conf.get("preset"), "steps": int(ckpt.get("global_step", 0)),
             "stage": hp.get("stage"), "train_conf": hp.get("train_conf"), "from": ckpt_path.name}
     return export_model(model, dest, meta, log_csv)
+
+
+def set_working_size(path: str | Path, size: tuple[int, int] | None) -> Path:
+    """Record in the weights file ``path`` (and its json) the size it runs at; ``None`` goes back to the
+    training size. The file is rewritten atomically; the weights are untouched."""
+    path = Path(path)
+    load_model(path)  # one-line errors for a missing, corrupt or foreign file
+    ckpt = torch.load(path, map_location="cpu", weights_only=False)
+    meta = dict(ckpt.get("meta", {}))
+    if size is None:
+        meta.pop("working_size", None)
+    else:
+        W, H = (int(v) for v in size)
+        if W < 32 or H < 32 or W % 8 or H % 8:
+            raise MarvoError(f"--working-size {W}x{H}: both sides must be multiples of 8 and at least 32")
+        meta["working_size"] = [W, H]
+    ckpt["meta"] = meta
+    buf = io.BytesIO()
+    torch.save(ckpt, buf)
+    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_text(path.with_suffix(".json"), json.dumps({"conf": ckpt["conf"], "meta": meta}, indent=1, default=str) + "\n")
+    return path
+
+
+if __name__ == "__main__":
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m marvo.matching.weights",
+                                 description="set the size an exported matcher runs at (its training size stays in conf)")
+    ap.add_argument("file")
+    ap.add_argument("--working-size", required=True, help="WxH, or 'training' for the size it was trained at")
+    args = ap.parse_args()
+    try:
+        size = None if args.working_size == "training" else tuple(int(v) for v in args.working_size.lower().split("x"))
+        if size is not None and len(size) != 2:
+            raise ValueError
+        print(f"{set_working_size(args.file, size)}: working size {args.working_size}")
+    except ValueError:
+        print(f"marvo: error: --working-size {args.working_size!r}: write WxH, e.g. 320x240", file=sys.stderr)
+        sys.exit(2)
+    except MarvoError as e:
+        print(f"marvo: error: {e}", file=sys.stderr)
+        sys.exit(2)
