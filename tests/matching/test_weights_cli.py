@@ -156,6 +156,8 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == ["last.ckpt"]
     assert torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 4
     assert load_meta(out / "marvo-tiny.pt")["stream_seed"] == 1 + 2 * RESUME_SEED_STRIDE
+    # tiny trains 2 pairs a step: its batch norms keep their running averages at run time
+    assert load_meta(out / "marvo-tiny.pt")["bn_statistics"] == "running"
     steps = [int(r["step"]) for r in csv.DictReader(open(out / "training_log.csv")) if r.get("train/total")]
     assert steps == [0, 1, 2, 3]
     model = load_model(out / "marvo-tiny.pt")
@@ -176,3 +178,35 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "fresh"), steps=1, resume=True)
     with pytest.raises(MarvoError, match="held-out"):
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "x"), steps=1, seed=10**7)
+
+
+def test_batch_statistics_ignore_the_running_averages(tmp_path):
+    from marvo.matching.learned import LearnedMatcher
+    from marvo.matching.weights import set_working_size
+
+    torch.manual_seed(0)
+    net = PARALoFTR(build_config("tiny", "marvo", image_size=(96, 72))).eval()
+    path = export_model(net, tmp_path / "m.pt", {"steps": 1})
+    rng = np.random.default_rng(0)
+    img0 = (rng.random((72, 96, 3)) * 255).astype(np.uint8)
+    img1 = np.roll(img0, 3, axis=1)
+
+    def run(model, **kw):
+        return LearnedMatcher(model, threshold=0.0, **kw).model({"image0": torch.from_numpy(img0).permute(2, 0, 1)[None] / 255.0,
+                                                                  "image1": torch.from_numpy(img1).permute(2, 0, 1)[None] / 255.0})["conf_matrix"]
+
+    wrecked = load_model(path)
+    for m in wrecked.modules():  # running averages that match nothing (a batch-1 run's last few pairs, say)
+        if isinstance(m, torch.nn.BatchNorm2d):
+            m.running_mean.add_(3.0)
+            m.running_var.mul_(20.0)
+    assert not torch.allclose(run(load_model(path)), run(wrecked))  # eval mode uses them...
+    assert torch.allclose(run(load_model(path), bn_statistics="batch"), run(wrecked, bn_statistics="batch"), atol=1e-5)
+    # ...unless the weights say "batch": then LearnedMatcher normalises with the pair's own statistics
+    set_working_size(path, None, bn_statistics="batch")
+    assert all(m.running_mean is None for m in LearnedMatcher(load_model(path)).model.modules()
+               if isinstance(m, torch.nn.BatchNorm2d))
+    assert all(m.running_mean is not None for m in LearnedMatcher(load_model(path), bn_statistics="running").model.modules()
+               if isinstance(m, torch.nn.BatchNorm2d))
+    with pytest.raises(MarvoError, match="batch or running"):
+        set_working_size(path, None, bn_statistics="median")

@@ -192,7 +192,7 @@ def load_matchers(names, weights: dict[str, dict] | None = None) -> tuple[dict, 
         spec = {"path": spec} if isinstance(spec, (str, Path)) else spec
         # a file the user named: its error stops the run
         loaded[label] = LearnedMatcher(load_model(spec["path"]), threshold=spec.get("threshold"),
-                                       resolution=spec.get("resolution"))
+                                       resolution=spec.get("resolution"), bn_statistics=spec.get("bn"))
     return loaded, missing
 
 
@@ -200,7 +200,8 @@ def parse_weights(items) -> dict[str, dict]:
     """``--weights LABEL=PATH[,threshold=T][,resolution=WxH]`` options as label -> spec; a malformed
     item is a one-line error."""
     out = {}
-    usage = "write LABEL=PATH[,threshold=T][,resolution=WxH], e.g. marvo@12k=runs/marvo/checkpoints/last.ckpt,threshold=0.1"
+    usage = ("write LABEL=PATH[,threshold=T][,resolution=WxH][,bn=batch|running], "
+             "e.g. marvo@12k=runs/marvo/checkpoints/last.ckpt,threshold=0.1")
     for item in items or ():
         label, sep, rest = item.partition("=")
         path, *opts = rest.split(",")
@@ -212,6 +213,8 @@ def parse_weights(items) -> dict[str, dict]:
             try:
                 if key == "threshold":
                     spec["threshold"] = float(value)
+                elif key == "bn" and value in ("batch", "running"):
+                    spec["bn"] = value
                 elif key == "resolution":
                     w, h = value.lower().split("x")
                     spec["resolution"] = (int(w), int(h))

@@ -24,18 +24,36 @@ def _to_tensor(rgb: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, fl
     return torch.from_numpy(resized).permute(2, 0, 1)[None].contiguous(), w / W, h / H
 
 
+def use_batch_statistics(model: torch.nn.Module) -> torch.nn.Module:
+    """Make every batch norm of ``model`` normalise with the statistics of the batch it is given, in
+    eval mode too, as it did in training with one pair per step: the two images of the pair then share
+    the backbone's statistics and each image has its own in PARA. The running averages a batch-1 run
+    keeps follow its last few pairs (momentum 0.1), so they swing from one checkpoint to the next and
+    miss low-contrast (turbid) images entirely (docs/matching.md)."""
+    for m in model.modules():
+        if isinstance(m, torch.nn.modules.batchnorm._BatchNorm):
+            m.track_running_stats = False
+            m.running_mean = m.running_var = m.num_batches_tracked = None
+    return model
+
+
 class LearnedMatcher(Matcher):
     """A ``PARALoFTR`` (with or without PARA) as a ``Matcher``; ``threshold`` filters coarse confidence."""
 
-    def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None):
+    def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None,
+                 bn_statistics: str | None = None):
         """``resolution`` (W, H) overrides the working size: the weights' ``meta["working_size"]`` if set,
-        else the size they were trained at (the weights run at any size)."""
+        else the size they were trained at (the weights run at any size). Batch norms normalise with the
+        pair's own statistics when ``bn_statistics`` (default: the weights' ``meta["bn_statistics"]``,
+        else ``"running"``) is ``"batch"`` (see ``use_batch_statistics``)."""
         self.model = model.eval()
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
         # slower (measured: 5.8 s vs 0.29 s per 320x240 pair); flushing them to zero does not change matches
         torch.set_flush_denormal(True)
         if threshold is not None:
             self.model.coarse_matching.thr = float(threshold)
+        if (bn_statistics or getattr(model, "meta", {}).get("bn_statistics", "running")) == "batch":
+            use_batch_statistics(self.model)
         self.size = tuple(resolution or getattr(model, "meta", {}).get("working_size") or model.conf["image_size"])
 
     @classmethod

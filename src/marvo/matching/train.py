@@ -139,7 +139,12 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
         (out / "metrics.csv").rename(out / f"metrics-part{part - 1:03d}.csv")
     trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
     if trainer.is_global_zero:
+        bs = int(batch_size or schedule["batch_size"])
         meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,
+                "batch_size": bs,
+                # one pair per step: the running averages follow the last few pairs; normalise with the
+                # pair's own statistics at run time, as in training (marvo.matching.learned)
+                "bn_statistics": "batch" if bs == 1 else "running",
                 "stream_seed": stream_seed,
                 "sources": [type(s).__name__ for s in sources], "threads": torch.get_num_threads(),
                 "train_conf": module.train_conf, "host_cpus": os.cpu_count()}

@@ -5,8 +5,9 @@ A weights file is a ``torch.save`` dict ``{"format": 1, "conf": model_conf, "sta
 ``<name>.log.csv`` is the training log. Shipped files live in ``marvo/weights/matcher/``.
 
 ``conf["image_size"]`` is the size the model was trained at; ``meta["working_size"]`` (optional) the
-size the matcher resizes inputs to when it runs, chosen on the validation split
-(``python -m marvo.matching.weights FILE --working-size WxH`` sets it).
+size the matcher resizes inputs to when it runs, chosen on the validation split, and
+``meta["bn_statistics"]`` (``"batch"`` or ``"running"``) which statistics its batch norms use at run
+time (``python -m marvo.matching.weights FILE --working-size WxH --bn-statistics batch`` sets them).
 """
 from __future__ import annotations
 
@@ -103,9 +104,10 @@ def export_checkpoint(ckpt_path: str | Path, dest: str | Path, log_csv: str | Pa
     return export_model(model, dest, meta, log_csv)
 
 
-def set_working_size(path: str | Path, size: tuple[int, int] | None) -> Path:
-    """Record in the weights file ``path`` (and its json) the size it runs at; ``None`` goes back to the
-    training size. The file is rewritten atomically; the weights are untouched."""
+def set_working_size(path: str | Path, size: tuple[int, int] | None, bn_statistics: str | None = None) -> Path:
+    """Record in the weights file ``path`` (and its json) the size it runs at (``None`` goes back to the
+    training size) and, if given, its batch norms' run-time statistics (``"batch"`` or ``"running"``).
+    The file is rewritten atomically; the weights are untouched."""
     path = Path(path)
     load_model(path)  # one-line errors for a missing, corrupt or foreign file
     ckpt = torch.load(path, map_location="cpu", weights_only=False)
@@ -117,6 +119,10 @@ def set_working_size(path: str | Path, size: tuple[int, int] | None) -> Path:
         if W < 32 or H < 32 or W % 8 or H % 8:
             raise MarvoError(f"--working-size {W}x{H}: both sides must be multiples of 8 and at least 32")
         meta["working_size"] = [W, H]
+    if bn_statistics is not None:
+        if bn_statistics not in ("batch", "running"):
+            raise MarvoError(f"--bn-statistics {bn_statistics!r}: use batch or running")
+        meta["bn_statistics"] = bn_statistics
     ckpt["meta"] = meta
     buf = io.BytesIO()
     torch.save(ckpt, buf)
@@ -133,12 +139,15 @@ if __name__ == "__main__":
                                  description="set the size an exported matcher runs at (its training size stays in conf)")
     ap.add_argument("file")
     ap.add_argument("--working-size", required=True, help="WxH, or 'training' for the size it was trained at")
+    ap.add_argument("--bn-statistics", choices=["batch", "running"], default=None,
+                    help="batch norms at run time: the pair's own statistics (batch) or the training averages")
     args = ap.parse_args()
     try:
         size = None if args.working_size == "training" else tuple(int(v) for v in args.working_size.lower().split("x"))
         if size is not None and len(size) != 2:
             raise ValueError
-        print(f"{set_working_size(args.file, size)}: working size {args.working_size}")
+        print(f"{set_working_size(args.file, size, args.bn_statistics)}: working size {args.working_size}"
+              + (f", batch-norm statistics {args.bn_statistics}" if args.bn_statistics else ""))
     except ValueError:
         print(f"marvo: error: --working-size {args.working_size!r}: write WxH, e.g. 320x240", file=sys.stderr)
         sys.exit(2)
