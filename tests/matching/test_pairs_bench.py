@@ -156,3 +156,20 @@ def test_validation_run_scores_user_weights_on_pairs_apart_from_the_held_out_spl
     # a matching-only option on another bench is a one-line error, not a TypeError
     assert main(["bench", "pgo", "--weights", "a=b", "--no-write"]) == 2
     assert main(["bench", "matching", "--weights", f"w={tmp_path / 'missing.pt'}", "--no-write"]) == 2
+
+
+def test_time_matcher_runs_on_the_threads_it_is_given():
+    from marvo.eval.bench_matching import time_matcher
+
+    seen = []
+
+    class Probe:
+        def match(self, a, b):
+            seen.append(torch.get_num_threads())
+            return {}
+
+    before = torch.get_num_threads()
+    pairs = [{"image0": np.zeros((24, 32, 3)), "image1": np.zeros((24, 32, 3))}]
+    time_matcher(Probe(), pairs, (32, 24), 2)
+    time_matcher(Probe(), pairs, (32, 24), 1, threads=2)
+    assert seen == [1, 1, 1, 2, 2] and torch.get_num_threads() == before

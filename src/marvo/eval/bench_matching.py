@@ -138,7 +138,7 @@ def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int, nati
     import torch
 
     imgs = [(cv2.resize(_uint8(p["image0"]), size), cv2.resize(_uint8(p["image1"]), size)) for p in pairs]
-    threads = torch.get_num_threads()
+    before = torch.get_num_threads()
     # one thread by default: spinning OpenMP workers on a loaded machine would bill idle waits as CPU
     torch.set_num_threads(threads)
     try:
@@ -148,7 +148,7 @@ def time_matcher(matcher, pairs: list, size: tuple[int, int], repeats: int, nati
             matcher.match(*imgs[k % len(imgs)])
         return {"wall": (time.perf_counter() - t0) / repeats, "cpu": (time.process_time() - c0) / repeats}
     finally:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(before)
 
 
 def preset_costs(quick: bool) -> dict:
