@@ -37,12 +37,14 @@ class XFeatMatcher(Matcher):
     def num_parameters(self) -> int:
         return sum(p.numel() for p in self.net.net.parameters())
 
+    def _features(self, *images: np.ndarray) -> list[dict]:
+        """XFeat keypoints, scores and descriptors of each RGB image (top ``top_k``)."""
+        return [self.net.detectAndCompute(torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float(),
+                                          top_k=self.top_k)[0] for rgb in images]
+
     @torch.inference_mode()
     def _match(self, rgb0: np.ndarray, rgb1: np.ndarray) -> dict[str, np.ndarray]:
-        feats = []
-        for rgb in (rgb0, rgb1):
-            x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float()
-            feats.append(self.net.detectAndCompute(x, top_k=self.top_k)[0])
+        feats = self._features(rgb0, rgb1)
         d0, d1 = feats[0]["descriptors"], feats[1]["descriptors"]
         if len(d0) == 0 or len(d1) == 0:
             return {"keypoints0": np.zeros((0, 2)), "keypoints1": np.zeros((0, 2)), "confidence": np.zeros(0)}
@@ -70,10 +72,7 @@ class XFeatLightGlueMatcher(XFeatMatcher):
 
     @torch.inference_mode()
     def _match(self, rgb0: np.ndarray, rgb1: np.ndarray) -> dict[str, np.ndarray]:
-        feats = []
-        for rgb in (rgb0, rgb1):
-            x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1)[None].float()
-            feats.append(self.net.detectAndCompute(x, top_k=self.top_k)[0])
+        feats = self._features(rgb0, rgb1)
         if min(len(f["keypoints"]) for f in feats) < 2:
             return {"keypoints0": np.zeros((0, 2)), "keypoints1": np.zeros((0, 2)), "confidence": np.zeros(0)}
         size = [torch.tensor([rgb.shape[1], rgb.shape[0]])[None] for rgb in (rgb0, rgb1)]
