@@ -59,6 +59,11 @@ def test_working_size_is_recorded_and_used_without_touching_the_weights(tmp_path
         set_working_size(path, (100, 75))
     with pytest.raises(MarvoError, match="missing"):
         set_working_size(tmp_path / "none.pt", (64, 48))
+    lightning = {"pytorch-lightning_version": "2", "hyper_parameters": {"model_conf": back.conf},
+                 "state_dict": {f"model.{k}": v for k, v in back.state_dict().items()}}
+    torch.save(lightning, tmp_path / "last.ckpt")
+    with pytest.raises(MarvoError, match="export it first"):
+        set_working_size(tmp_path / "last.ckpt", (64, 48))
     r = subprocess.run([sys.executable, "-m", "marvo.matching.weights", str(path), "--working-size", "big"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "WxH" in r.stderr and "Traceback" not in r.stderr

@@ -28,7 +28,7 @@ import numpy as np
 from tqdm import tqdm
 
 from marvo.errors import MarvoError
-from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error
+from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error, rotation_angle_deg
 from marvo.io.atomic import atomic_save_npz, atomic_write_text, write_markdown_section
 
 GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
@@ -50,7 +50,7 @@ def held_out_pairs(split: str, n: int, validation: bool = False):
     """Yield ``n`` held-out pairs of ``split`` (``sim-<group>`` or ``rgbd-real``; ``planar-<group>`` for
     correspondence checks only, see the module docstring); with ``validation`` the generated pairs come
     from ``VALIDATION_SEED`` instead (there are no validation RGB-D frames)."""
-    from marvo.matching.pairs import PlanarPairSource, RGBDPairSource
+    from marvo.matching.pairs import PlanarPairSource
     from marvo.matching.sim_pairs import SimPairSource
     from marvo.matching.train import HELD_OUT_SEED
 
@@ -58,8 +58,7 @@ def held_out_pairs(split: str, n: int, validation: bool = False):
     if kind == "rgbd" and validation:
         raise MarvoError("the real RGB-D frames have no validation split; score them in the full benchmark only")
     if kind == "rgbd":
-        root = _kinect_root()
-        src = RGBDPairSource(root, (320, 240), HELD_OUT_SEED, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
+        src = _kinect_source(HELD_OUT_SEED)
         combos = [(i, j) for i in range(len(src.frames)) for j in range(i + 1, len(src.frames))]
         types = [t for g in GROUPS.values() for t in g]
         for k in range(min(n, len(combos))):
@@ -99,6 +98,14 @@ def cached_pairs(split: str, n: int, cache_dir: Path | None, validation: bool = 
         if f.is_file():
             with np.load(f) as z:
                 yield {k: (str(z[k]) if k == "water" else z[k]) for k in z.files}
+
+
+def _kinect_source(seed: int):
+    """The real Kinect frames as an ``RGBDPairSource`` at 320x240 (intrinsics from the folder, else KINECT's)."""
+    from marvo.matching.pairs import RGBDPairSource
+
+    root = _kinect_root()
+    return RGBDPairSource(root, (320, 240), seed, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
 
 
 def _kinect_root() -> Path:
@@ -227,7 +234,7 @@ def parse_weights(items) -> dict[str, dict]:
 
 
 def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None = None, validation: bool = False,
-                  weights: dict[str, str] | None = None, timing: bool = True) -> dict:
+                  weights: dict[str, dict | str] | None = None, timing: bool = True) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
     import torch
 
@@ -403,11 +410,9 @@ def rgbd_pose_check(matcher: str = "xfeat-lg", pairs=((0, 1), (1, 2), (2, 3), (3
     import torch
 
     from marvo.matching import get_matcher
-    from marvo.matching.pairs import RGBDPairSource
     from marvo.matching.supervision import warp_points
 
-    root = _kinect_root()
-    src = RGBDPairSource(root, (320, 240), 0, intrinsics=None if (root / "intrinsics.txt").is_file() else KINECT[1])
+    src = _kinect_source(0)
     m = get_matcher(matcher)
     t = lambda a: torch.from_numpy(np.asarray(a, np.float32))[None]  # noqa: E731
     rows = []
@@ -421,8 +426,7 @@ def rgbd_pose_check(matcher: str = "xfeat-lg", pairs=((0, 1), (1, 2), (2, 3), (3
         err_R, err_t = relative_pose_error(T[:3, :3], T[:3, 3], est.R, est.t) if est is not None else (np.inf, np.inf)
         valid, warped = warp_points(t(r["keypoints0"]), t(p["depth0"]), t(p["depth1"]), t(p["T_0to1"]), t(p["K"]), t(p["K"]))
         off = np.median((r["keypoints1"] - warped[0].numpy())[valid[0].numpy()], axis=0)
-        turn = np.degrees(np.arccos(np.clip((np.trace(T[:3, :3]) - 1) / 2, -1, 1)))
-        rows.append({"pair": f"{i}-{j}", "matches": len(r["keypoints0"]), "turn_deg": turn, "err_R": err_R, "err_t": err_t,
+        rows.append({"pair": f"{i}-{j}", "matches": len(r["keypoints0"]), "turn_deg": rotation_angle_deg(T[:3, :3]), "err_R": err_R, "err_t": err_t,
                      "warp_offset_px": off.tolist()})
     return rows
 

@@ -52,9 +52,10 @@ class LearnedMatcher(Matcher):
         torch.set_flush_denormal(True)
         if threshold is not None:
             self.model.coarse_matching.thr = float(threshold)
-        if (bn_statistics or getattr(model, "meta", {}).get("bn_statistics", "running")) == "batch":
+        meta = getattr(model, "meta", {})
+        if (bn_statistics or meta.get("bn_statistics", "running")) == "batch":
             use_batch_statistics(self.model)
-        self.size = tuple(resolution or getattr(model, "meta", {}).get("working_size") or model.conf["image_size"])
+        self.size = tuple(resolution or meta.get("working_size") or model.conf["image_size"])
 
     @classmethod
     def from_shipped(cls, model: str, preset: str = "small", weights: str | Path | None = None, **kw) -> "LearnedMatcher":

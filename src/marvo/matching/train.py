@@ -111,8 +111,8 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     part = len(list(out.glob("metrics-part*.csv"))) + int((out / "metrics.csv").is_file()) if resume else 0
     stream_seed = seed + RESUME_SEED_STRIDE * part
     sources, weights = build_sources(conf["image_size"], stream_seed, list(rgbd), stage)
-    loader = DataLoader(PairStream(sources, weights, stream_seed), batch_size=int(batch_size or schedule["batch_size"]),
-                        collate_fn=pair_to_batch, num_workers=0)
+    bs = int(batch_size or schedule["batch_size"])
+    loader = DataLoader(PairStream(sources, weights, stream_seed), batch_size=bs, collate_fn=pair_to_batch, num_workers=0)
     on_gpu = torch.cuda.is_available()
     multi = (devices not in ("auto", "1", 1) and on_gpu) or num_nodes > 1
     trainer = L.Trainer(
@@ -139,7 +139,6 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
         (out / "metrics.csv").rename(out / f"metrics-part{part - 1:03d}.csv")
     trainer.fit(module, loader, ckpt_path=str(last) if resume else None)
     if trainer.is_global_zero:
-        bs = int(batch_size or schedule["batch_size"])
         meta = {"model": model, "preset": preset, "steps": int(trainer.global_step), "stage": stage, "seed": seed,
                 "batch_size": bs,
                 # one pair per step: the running averages follow the last few pairs; normalise with the

@@ -109,9 +109,10 @@ def set_working_size(path: str | Path, size: tuple[int, int] | None, bn_statisti
     training size) and, if given, its batch norms' run-time statistics (``"batch"`` or ``"running"``).
     The file is rewritten atomically; the weights are untouched."""
     path = Path(path)
-    load_model(path)  # one-line errors for a missing, corrupt or foreign file
-    ckpt = torch.load(path, map_location="cpu", weights_only=False)
-    meta = dict(ckpt.get("meta", {}))
+    model = load_model(path)  # one-line errors for a missing, corrupt or foreign file
+    if not hasattr(model, "meta"):  # a Lightning checkpoint: rewriting it would drop the optimiser state
+        raise MarvoError(f"{path}: a training checkpoint; export it first (marvo.matching.weights.export_checkpoint)")
+    meta = dict(model.meta)
     if size is None:
         meta.pop("working_size", None)
     else:
@@ -123,12 +124,8 @@ def set_working_size(path: str | Path, size: tuple[int, int] | None, bn_statisti
         if bn_statistics not in ("batch", "running"):
             raise MarvoError(f"--bn-statistics {bn_statistics!r}: use batch or running")
         meta["bn_statistics"] = bn_statistics
-    ckpt["meta"] = meta
-    buf = io.BytesIO()
-    torch.save(ckpt, buf)
-    atomic_write_bytes(path, buf.getvalue())
-    atomic_write_text(path.with_suffix(".json"), json.dumps({"conf": ckpt["conf"], "meta": meta}, indent=1, default=str) + "\n")
-    return path
+    # fp16 -> fp32 on load and back on export is exact, and the log beside the file is left as it is
+    return export_model(model, path, meta)
 
 
 if __name__ == "__main__":
