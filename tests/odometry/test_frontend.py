@@ -3,15 +3,8 @@ scale ratio between consecutive pairs, coverage, adaptive covariance."""
 import numpy as np
 import pytest
 
-from marvo.odometry.frontend import (
-    coverage,
-    rotation_compensated_parallax,
-    rotation_from_matches,
-    sampson_px,
-    scale_log_ratio,
-    translation_given_rotation,
-    unit_baseline_depths,
-)
+from marvo.geometry.two_view import rotation_from_matches, sampson_px, translation_given_rotation, unit_baseline_depths
+from marvo.odometry.frontend import coverage, rotation_compensated_parallax, scale_log_ratio
 from marvo.odometry.keyframes import adaptive_variance_scale
 from marvo.odometry.lie import so3_exp
 

@@ -17,7 +17,8 @@ from tqdm import tqdm
 from marvo.errors import MarvoError
 from marvo.io.sequence import Sequence
 from marvo.matching import get_matcher
-from marvo.odometry.frontend import FrontendConfig, KeyframeTracker, scale_log_ratio, unit_baseline_depths
+from marvo.geometry.two_view import unit_baseline_depths
+from marvo.odometry.frontend import FrontendConfig, KeyframeTracker, scale_log_ratio
 from marvo.odometry.outputs import write_poses_tum
 from marvo.odometry.preprocess import contrast_normalise
 from marvo.odometry.sensors import camera_calibration

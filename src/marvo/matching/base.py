@@ -77,6 +77,9 @@ class Matcher(ABC):
 
     #: registry name
     name: str = ""
+    #: whether matches survive a large in-plane rotation between the images (ORB and SIFT orient their
+    #: descriptors; LoFTR-style matchers learn upright features)
+    rotation_invariant: bool = True
 
     def match(self, image0: np.ndarray, image1: np.ndarray) -> dict[str, np.ndarray]:
         rgb0 = to_float_rgb(image0, "image0")
@@ -97,6 +100,12 @@ class Matcher(ABC):
     def num_parameters(self) -> int:
         """Learned parameters (0 for classical matchers)."""
         return 0
+
+    def keypoint_grid_px(self, width: int, height: int) -> float | None:
+        """Spacing (input pixels) of the grid that image0's keypoints sit on for ``width`` x ``height``
+        inputs, for detector-free matchers; None where keypoints are detected (the same image gives the
+        same keypoints whichever side of a pair it is on)."""
+        return None
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"

@@ -5,6 +5,8 @@ different sizes and aspect ratios are fine) and the matches are mapped back to t
 """
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from pathlib import Path
 
 import cv2
@@ -13,7 +15,7 @@ import torch
 
 from marvo.errors import MarvoError
 from marvo.matching.base import Matcher
-from marvo.matching.para_loftr import PARALoFTR
+from marvo.matching.para_loftr import PARALoFTR, split_encoding
 
 
 def _to_tensor(rgb: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, float, float]:
@@ -40,13 +42,25 @@ def use_batch_statistics(model: torch.nn.Module) -> torch.nn.Module:
 class LearnedMatcher(Matcher):
     """A ``PARALoFTR`` (with or without PARA) as a ``Matcher``; ``threshold`` filters coarse confidence."""
 
+    rotation_invariant = False
+
     def __init__(self, model: PARALoFTR, threshold: float | None = None, resolution: tuple[int, int] | None = None,
-                 bn_statistics: str | None = None):
+                 bn_statistics: str | None = None, max_matches: int | None = None, encode_separately: bool = False):
         """``resolution`` (W, H) overrides the working size: the weights' ``meta["working_size"]`` if set,
         else the size they were trained at (the weights run at any size). Batch norms normalise with the
         pair's own statistics when ``bn_statistics`` (default: the weights' ``meta["bn_statistics"]``,
-        else ``"running"``) is ``"batch"`` (see ``use_batch_statistics``)."""
+        else ``"running"``) is ``"batch"`` (see ``use_batch_statistics``).
+
+        ``max_matches`` caps the matches refined by the fine stage (spread over the image, most confident
+        first). ``encode_separately`` encodes each image on its own and keeps the last two encodings, so
+        an image matched again (the odometry's keyframe, then the frame that becomes the next keyframe)
+        costs no second backbone pass; batch statistics are then each image's own, not the pair's."""
         self.model = model.eval()
+        self.max_matches = max_matches
+        self.encode_separately = encode_separately
+        self._encodings: OrderedDict[bytes, dict] = OrderedDict()
+        # the backbone's convolutions run about 25 % faster on channels-last tensors here (oneDNN)
+        self.model.backbone.to(memory_format=torch.channels_last)
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
         # slower (measured: 5.8 s vs 0.29 s per 320x240 pair); flushing them to zero does not change matches
         torch.set_flush_denormal(True)
@@ -71,11 +85,33 @@ class LearnedMatcher(Matcher):
     def num_parameters(self) -> int:
         return self.model.num_parameters()
 
+    def keypoint_grid_px(self, width: int, height: int) -> float:
+        """image0's keypoints are the coarse cells' centres (stride 8 at the working size); image1's are refined."""
+        stride = float(self.model.conf["resolution"][0])
+        return stride * max(width / self.size[0], height / self.size[1])
+
+    def _encode(self, rgb: np.ndarray) -> tuple[dict, float, float]:
+        key = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16).digest() + repr(rgb.shape).encode()
+        if key in self._encodings:
+            self._encodings.move_to_end(key)
+            return self._encodings[key]
+        t, sx, sy = _to_tensor(rgb, self.size)
+        entry = (self.model.encode(t.contiguous(memory_format=torch.channels_last)), sx, sy)
+        self._encodings[key] = entry
+        while len(self._encodings) > 2:
+            self._encodings.popitem(last=False)
+        return entry
+
     @torch.no_grad()
     def _match(self, rgb0: np.ndarray, rgb1: np.ndarray) -> dict[str, np.ndarray]:
-        t0, sx0, sy0 = _to_tensor(rgb0, self.size)
-        t1, sx1, sy1 = _to_tensor(rgb1, self.size)
-        out = self.model({"image0": t0, "image1": t1})
+        if self.encode_separately:
+            (enc0, sx0, sy0), (enc1, sx1, sy1) = self._encode(rgb0), self._encode(rgb1)
+        else:
+            t0, sx0, sy0 = _to_tensor(rgb0, self.size)
+            t1, sx1, sy1 = _to_tensor(rgb1, self.size)
+            enc = self.model.encode(torch.cat([t0, t1]).contiguous(memory_format=torch.channels_last))
+            enc0, enc1 = split_encoding(enc, 1)
+        out = self.model.match_encoded(enc0, enc1, max_matches=self.max_matches)
         k0 = out["keypoints0"].double().numpy()
         k1 = out["keypoints1"].double().numpy()
         # back to input pixels; pixel centres at integers: x_in = (x + 0.5) * s - 0.5

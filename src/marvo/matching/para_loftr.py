@@ -29,6 +29,39 @@ from marvo.matching.presets import build_config
 _LUMA = (0.299, 0.587, 0.114)
 
 
+def spread_top_k(confidence: torch.Tensor, points: torch.Tensor, k: int, cell: float) -> torch.Tensor:
+    """Indexes of ``k`` of the matches, spread over the image: rank the matches within each ``cell``-sized
+    square of ``points`` (N, 2) by ``confidence`` (N,), then take every square's best, then every square's
+    second best, and so on; ties in a round go to the more confident."""
+    cells = torch.div(points, cell, rounding_mode="floor").long()
+    key = cells[:, 1] * 100003 + cells[:, 0]
+    order = torch.argsort(confidence, descending=True)
+    # stable sort by square keeps the confidence order inside each square; a match's rank in its square
+    # is then its position minus the position of its square's first match
+    by_square = order[torch.argsort(key[order], stable=True)]
+    sq = key[by_square]
+    first = torch.ones_like(sq, dtype=torch.bool)
+    first[1:] = sq[1:] != sq[:-1]
+    pos = torch.arange(len(sq))
+    start = torch.cummax(torch.where(first, pos, torch.zeros_like(pos)), dim=0).values
+    rank = torch.empty_like(pos)
+    rank[by_square] = pos - start
+    conf_rank = torch.empty_like(pos)
+    conf_rank[order] = pos
+    pick = torch.argsort(rank * (len(pos) + 1) + conf_rank)[:k]
+    return pick
+
+
+def split_encoding(enc: dict[str, Any], n: int) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The ``PARALoFTR.encode`` output of a batch of 2n images as the encodings of its halves."""
+    def part(v, a, b):
+        if v is None:
+            return None
+        return {k: vv[a:b] for k, vv in v.items()} if isinstance(v, dict) else v[a:b]
+
+    return tuple({k: part(v, a, b) for k, v in enc.items()} for a, b in ((0, n), (n, 2 * n)))
+
+
 def rgb_to_gray(image: torch.Tensor) -> torch.Tensor:
     """(B, 3, H, W) RGB -> (B, 1, H, W) luma, the backbone's input."""
     w = image.new_tensor(_LUMA).view(1, 3, 1, 1)
@@ -79,7 +112,14 @@ class PARALoFTR(nn.Module):
         module = self if part is None else getattr(self, part)
         return 0 if module is None else sum(p.numel() for p in module.parameters())
 
-    def _encode(self, images: torch.Tensor, z: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor, dict | None]:
+    def encode(self, images: torch.Tensor, z: torch.Tensor | None = None) -> dict[str, Any]:
+        """The per-image part of the model: backbone, PARA and positional encoding.
+
+        images: [B x 3 x H x W]; returns feat_c [B x C x h x w] (position-encoded), feat_f [B x Cf x 2h x 2w]
+        and, with PARA, para (the dict of ``PARA.forward`` without ``feat``). ``match_encoded`` pairs two
+        such encodings, so an image matched against many others (a keyframe) is encoded once. Batch norms
+        in batch-statistics mode normalise over the images encoded together.
+        """
         feat_c, feat_f = self.backbone(rgb_to_gray(images))
         para_out = None
         if self.para is not None:
@@ -87,25 +127,32 @@ class PARALoFTR(nn.Module):
             if z is not None:
                 z_c = nn.functional.interpolate(z, size=feat_c.shape[2:], mode="bilinear", align_corners=False, antialias=True)
             para_out = self.para(feat_c, images, z_c)
-            feat_c = para_out["feat"]
-        return self.pos_encoding(feat_c), feat_f, para_out
+            feat_c = para_out.pop("feat")
+        return {"feat_c": self.pos_encoding(feat_c), "feat_f": feat_f, "para": para_out}
 
     def forward(self, data: dict[str, Any]) -> dict[str, Any]:
         img0, img1 = data["image0"], data["image1"]
         z0, z1 = data.get("z0"), data.get("z1")
         if img0.shape[2:] == img1.shape[2:] and (z0 is None) == (z1 is None):
             n = img0.shape[0]
-            z = None if z0 is None else torch.cat([z0, z1])
-            fc, ff, para = self._encode(torch.cat([img0, img1]), z)
-            (feat_c0, feat_c1), (feat_f0, feat_f1) = fc.split(n), ff.split(n)
-            para0 = para1 = None
-            if para is not None:
-                para0 = {k: v[:n] for k, v in para.items()}
-                para1 = {k: v[n:] for k, v in para.items()}
+            enc = self.encode(torch.cat([img0, img1]), None if z0 is None else torch.cat([z0, z1]))
+            enc0, enc1 = split_encoding(enc, n)
         else:
-            feat_c0, feat_f0, para0 = self._encode(img0, z0)
-            feat_c1, feat_f1, para1 = self._encode(img1, z1)
+            enc0, enc1 = self.encode(img0, z0), self.encode(img1, z1)
+        spv = {key: data[key] for key in ("spv_b_ids", "spv_i_ids", "spv_j_ids") if key in data}
+        return self.match_encoded(enc0, enc1, spv)
 
+    def match_encoded(self, enc0: dict[str, Any], enc1: dict[str, Any], supervision: dict[str, Any] | None = None,
+                      max_matches: int | None = None) -> dict[str, Any]:
+        """Coarse transformer, coarse matching and fine refinement of two ``encode`` outputs.
+
+        ``max_matches`` (inference only) keeps at most that many coarse matches for the fine stage, the
+        most confident of each region of image0 first (``spread_top_k``): the fine stage's cost grows with
+        the matches, and two-view geometry needs a few hundred well-spread ones, not every cell.
+        Returns the dict documented in the class docstring.
+        """
+        feat_c0, feat_f0, para0 = enc0["feat_c"], enc0["feat_f"], enc0["para"]
+        feat_c1, feat_f1, para1 = enc1["feat_c"], enc1["feat_f"], enc1["para"]
         stride_c, stride_f = self.conf["resolution"]
         state: dict[str, Any] = {
             "bs": feat_c0.shape[0],
@@ -116,14 +163,16 @@ class PARALoFTR(nn.Module):
             "hw0_f": feat_f0.shape[2:],
             "hw1_f": feat_f1.shape[2:],
         }
-        for key in ("spv_b_ids", "spv_i_ids", "spv_j_ids"):
-            if key in data:
-                state[key] = data[key]
+        state.update(supervision or {})
 
         tokens0 = feat_c0.flatten(2).transpose(1, 2).contiguous()  # token-major (B, L, C)
         tokens1 = feat_c1.flatten(2).transpose(1, 2).contiguous()
         tokens0, tokens1 = self.loftr_coarse(tokens0, tokens1, None, None)
         self.coarse_matching(tokens0, tokens1, state)
+        if max_matches is not None and not self.training and len(state["b_ids"]) > max_matches:
+            keep = spread_top_k(state["mconf"], state["mkpts0_c"], max_matches, stride_c * max(state["hw0_c"]) / 8)
+            for key in ("b_ids", "i_ids", "j_ids", "m_bids", "mkpts0_c", "mkpts1_c", "mconf", "gt_mask"):
+                state[key] = state[key][keep]
 
         win0, win1 = self.fine_preprocess(feat_f0, feat_f1, tokens0, tokens1, state)
         if win0.shape[0] != 0:

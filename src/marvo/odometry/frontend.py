@@ -6,13 +6,14 @@ cheirality), its inliers, their spatial coverage, the rotation-compensated paral
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from marvo.geometry import estimate_relative_pose, rotation_angle_deg
+from marvo.geometry import rotation_angle_deg
+from marvo.geometry.two_view import rotation_from_matches, sampson_px, select_two_view_model, translation_given_rotation
 
 OK, DEGRADED, LOST = "ok", "degraded", "lost"
 
@@ -32,8 +33,14 @@ class FrontendConfig:
     stationary_parallax_px: float = 0.5  # below, with a pure-rotation fit: the camera did not move
     coverage_grid: tuple[int, int] = (8, 6)
     ratio_match_px: float = 1.5  # a keyframe keypoint seen in two pairs: same point within this
+    # (at least half the keypoint grid of a detector-free matcher, whose image0 keypoints are grid cells
+    # and image1 keypoints refined positions, so the same seabed point is never the same keypoint)
     min_ratio_points: int = 8
-    prior_rotation_tol_deg: float = 0.5
+    prior_rotation_tol_deg: float = 0.0
+    # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
+    # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway)
+    max_skipped_frames: int = 0
+    skip_parallax_margin: float = 0.85  # match once the predicted parallax reaches this share of the keyframe bound
 
 
 @dataclass
@@ -52,6 +59,7 @@ class FrameTrack:
     frame_points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     match_ms: float = 0.0
     rotation_from_prior: bool = False  # R is the gyro's (the essential matrix's rotation disagreed)
+    model: str = "none"  # the two-view model that gave R, t: essential, homography, prior-rotation, rotation
 
 
 def coverage(points: np.ndarray, width: int, height: int, grid: tuple[int, int]) -> float:
@@ -71,93 +79,6 @@ def rotation_compensated_parallax(p0: np.ndarray, p1: np.ndarray, R: np.ndarray,
     q = np.c_[p0, np.ones(len(p0))] @ H.T
     q = q[:, :2] / q[:, 2:3]
     return float(np.median(np.linalg.norm(q - p1, axis=1)))
-
-
-def rotation_from_matches(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, thresh_px: float):
-    """(R, inlier mask) of a pure rotation b1 = R b0 (homography RANSAC, then Kabsch on the bearings)."""
-    if len(k0) < 4:
-        return None, None
-    H, mask = cv2.findHomography(k0, k1, cv2.RANSAC, thresh_px)
-    if H is None:
-        return None, None
-    inl = mask.ravel() > 0
-    Kinv = np.linalg.inv(K)
-    b0 = np.c_[k0[inl], np.ones(inl.sum())] @ Kinv.T
-    b1 = np.c_[k1[inl], np.ones(inl.sum())] @ Kinv.T
-    b0 /= np.linalg.norm(b0, axis=1, keepdims=True)
-    b1 /= np.linalg.norm(b1, axis=1, keepdims=True)
-    U, _, Vt = np.linalg.svd(b1.T @ b0)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    return U @ D @ Vt, inl
-
-
-def sampson_px(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray) -> np.ndarray:
-    """Sampson distance of each match to the epipolar geometry E = [t]x R, in pixels."""
-    Kinv = np.linalg.inv(K)
-    x0 = np.c_[k0, np.ones(len(k0))] @ Kinv.T
-    x1 = np.c_[k1, np.ones(len(k1))] @ Kinv.T
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    E = tx @ R
-    Ex0 = x0 @ E.T
-    Etx1 = x1 @ E
-    num = np.sum(x1 * Ex0, axis=1) ** 2
-    den = Ex0[:, 0] ** 2 + Ex0[:, 1] ** 2 + Etx1[:, 0] ** 2 + Etx1[:, 1] ** 2
-    return np.sqrt(num / np.maximum(den, 1e-18)) * float(K[0, 0])
-
-
-def translation_given_rotation(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, K: np.ndarray, thresh_px: float,
-                               iterations: int = 200, seed: int = 0):
-    """(t unit, inlier mask) of X1 = R X0 + t with R known: 2-point RANSAC, SVD refit, cheirality sign.
-
-    With R known the epipolar constraint x1 . (t x R x0) = 0 says t is orthogonal to n = R x0 x x1, so
-    two matches give t = n_a x n_b, and all inliers give t as the null vector of the stacked n.
-    """
-    if len(k0) < 8:
-        return None, None
-    Kinv = np.linalg.inv(K)
-    x0 = np.c_[k0, np.ones(len(k0))] @ Kinv.T
-    x1 = np.c_[k1, np.ones(len(k1))] @ Kinv.T
-    n = np.cross(x0 @ R.T, x1)
-    rng = np.random.default_rng(seed)
-    pairs = np.stack([rng.choice(len(n), 2, replace=False) for _ in range(iterations)])
-    hyp = np.cross(n[pairs[:, 0]], n[pairs[:, 1]])
-    norms = np.linalg.norm(hyp, axis=1)
-    hyp = hyp[norms > 1e-12] / norms[norms > 1e-12, None]
-    if len(hyp) == 0:
-        return None, None
-    # Sampson error of every match under every hypothesis at once: (hypotheses, matches)
-    Rx0 = x0 @ R.T
-    tx_Rx0 = np.cross(hyp[:, None, :], Rx0[None])  # E x0 = t x (R x0)
-    num = np.einsum("nj,hnj->hn", x1, tx_Rx0) ** 2
-    Etx1 = np.cross(x1[None], hyp[:, None, :]) @ R  # E^T x1 = R^T (x1 x t)... as rows
-    den = tx_Rx0[..., 0] ** 2 + tx_Rx0[..., 1] ** 2 + Etx1[..., 0] ** 2 + Etx1[..., 1] ** 2
-    err = np.sqrt(num / np.maximum(den, 1e-18)) * float(K[0, 0])
-    counts = (err < thresh_px).sum(axis=1)
-    best = int(np.argmax(counts))
-    best_inl, best_count = err[best] < thresh_px, int(counts[best])
-    if best_count < 8:
-        return None, None
-    _, _, Vt = np.linalg.svd(n[best_inl], full_matrices=False)
-    t = Vt[-1]
-    _, d1, ok = unit_baseline_depths(k0[best_inl], k1[best_inl], R, t, K)
-    if ok.mean() < 0.5:
-        t = -t  # most points behind the cameras: the other sign
-    inl = sampson_px(k0, k1, R, t, K) < thresh_px
-    return t, inl
-
-
-def unit_baseline_depths(p0: np.ndarray, p1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray):
-    """Depths of triangulated points in camera 0 and camera 1 for |t| = 1, and a validity mask."""
-    Kinv = np.linalg.inv(K)
-    n0 = (np.c_[p0, np.ones(len(p0))] @ Kinv.T)[:, :2]
-    n1 = (np.c_[p1, np.ones(len(p1))] @ Kinv.T)[:, :2]
-    P0 = np.hstack([np.eye(3), np.zeros((3, 1))])
-    P1 = np.hstack([R, t.reshape(3, 1)])
-    Xh = cv2.triangulatePoints(P0, P1, n0.T.astype(np.float64), n1.T.astype(np.float64))
-    X0 = (Xh[:3] / np.where(np.abs(Xh[3]) < 1e-12, 1e-12, Xh[3])).T
-    X1 = X0 @ R.T + t
-    valid = (X0[:, 2] > 1e-3) & (X1[:, 2] > 1e-3) & (X0[:, 2] < 1e3)
-    return X0[:, 2], X1[:, 2], valid
 
 
 def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points_j: np.ndarray,
@@ -186,14 +107,27 @@ class KeyframeTracker:
         self.matcher = matcher
         self.K = np.asarray(K, dtype=float)
         self.width, self.height = width, height
-        self.cfg = config or FrontendConfig()
+        cfg = config or FrontendConfig()
+        grid = matcher.keypoint_grid_px(width, height) if hasattr(matcher, "keypoint_grid_px") else None
+        if grid is not None and 0.5 * grid > cfg.ratio_match_px:
+            cfg = replace(cfg, ratio_match_px=0.5 * grid)
+        self.cfg = cfg
         self.kf_image: np.ndarray | None = None
+        self.parallax_rate: float | None = None  # px/s over the last keyframe interval
+        self.skipped = 0
         self.kf_time: float | None = None
         self.kf_id: int | None = None
         self.best_inliers = 0
 
-    def set_keyframe(self, image: np.ndarray, t: float, kf_id: int) -> None:
-        """Track against ``image`` from now on; it is keyframe ``kf_id`` taken at time ``t``."""
+    def set_keyframe(self, image: np.ndarray, t: float, kf_id: int, last_track: FrameTrack | None = None) -> None:
+        """Track against ``image`` from now on; it is keyframe ``kf_id`` taken at time ``t``.
+
+        ``last_track`` (the track that made it a keyframe) gives the parallax rate that ``wants_match``
+        extrapolates."""
+        if last_track is not None and self.kf_time is not None and t > self.kf_time and last_track.state != LOST:
+            self.parallax_rate = last_track.parallax_px / (t - self.kf_time)
+        elif last_track is not None:
+            self.parallax_rate = None
         self.kf_image = image
         self.kf_time = t
         self.kf_id = kf_id
@@ -202,9 +136,11 @@ class KeyframeTracker:
     def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:
         """Match ``image`` against the keyframe and estimate the relative pose.
 
-        ``R_prior`` (camera axes, keyframe to frame, from the gyro) settles the rotation/translation
-        ambiguity of small baselines over flat seafloor: when the essential matrix's rotation disagrees
-        with it, the translation is re-estimated with the rotation held at the prior.
+        The two-view model is the homography or the essential matrix, whichever scores higher
+        (``select_two_view_model``). ``R_prior`` (camera axes, keyframe to frame, from the gyro) settles
+        the rotation/translation ambiguity of small baselines over flat seafloor: it picks among the
+        homography's decompositions, and when the model's rotation still disagrees with it, the
+        translation is re-estimated with the rotation held at the prior.
         """
         import time
 
@@ -219,21 +155,28 @@ class KeyframeTracker:
             return FrameTrack(state=LOST, num_matches=n, match_ms=ms)
         R, t, inl = None, None, None
         rotation_from_prior = False
+        model = "none"
         if np.median(np.linalg.norm(k1 - k0, axis=1)) >= c.low_parallax_px:
             try:
-                rel = estimate_relative_pose(k0, k1, self.K, self.K, thresh_px=c.ransac_px)
+                two_view = select_two_view_model(k0, k1, self.K, c.ransac_px, R_prior)
             except cv2.error:
-                rel = None  # degenerate point sets (e.g. no motion at all) make OpenCV's solver assert
-            if rel is not None:
-                # count inliers by the epipolar (Sampson) error, not by recoverPose's cheirality test,
-                # which rejects most points at small baselines where depth signs are noise
-                R, t = rel.R, rel.t
-                inl = sampson_px(k0, k1, R, t, self.K) < c.ransac_px
-            if R_prior is not None and (R is None or rotation_angle_deg(R_prior.T @ R) > c.prior_rotation_tol_deg):
+                two_view = None  # degenerate point sets (e.g. no motion at all) make OpenCV's solvers assert
+            if two_view is not None:
+                R, t, model = two_view.R, two_view.t, two_view.model
+                if model == "homography":
+                    # the decomposition's direction is noisy; refit it on all matches with its rotation held
+                    t = translation_given_rotation(k0, k1, R, self.K, c.ransac_px)[0]
+            if R_prior is not None and (R is None or t is None or rotation_angle_deg(R_prior.T @ R) > c.prior_rotation_tol_deg):
                 R = R_prior
                 t, inl = translation_given_rotation(k0, k1, R_prior, self.K, c.ransac_px)
                 rotation_from_prior = True
+                model = "prior-rotation"
+            elif R is not None and t is not None:
+                # count inliers by the epipolar (Sampson) error, not by recoverPose's cheirality test,
+                # which rejects most points at small baselines where depth signs are noise
+                inl = sampson_px(k0, k1, R, t, self.K) < c.ransac_px
         if R is None or t is None:
+            model = "rotation"
             # too little motion for an essential matrix: a pure rotation explains the matches
             R, inl = rotation_from_matches(k0, k1, self.K, c.ransac_px * 2.0)
         if R is None or inl.sum() < c.min_inliers:
@@ -246,7 +189,20 @@ class KeyframeTracker:
         parallax = rotation_compensated_parallax(p0, p1, R, self.K)
         return FrameTrack(state=state, num_matches=n, num_inliers=num, inlier_confidence=float(conf[inl].sum()),
                           coverage=cov, parallax_px=parallax, R=R, t=t, kf_points=p0, frame_points=p1, match_ms=ms,
-                          rotation_from_prior=rotation_from_prior)
+                          rotation_from_prior=rotation_from_prior, model=model)
+
+    def wants_match(self, t: float, last_state: str | None) -> bool:
+        """Whether the frame at time ``t`` is worth matching: False while the parallax extrapolated from the
+        last keyframe interval stays under ``skip_parallax_margin`` of the keyframe bound, for at most
+        ``max_skipped_frames`` frames in a row, and never after a track that was not ``ok`` or near the
+        longest keyframe interval."""
+        c = self.cfg
+        dt = t - self.kf_time
+        due = (c.max_skipped_frames <= 0 or self.skipped >= c.max_skipped_frames or self.parallax_rate is None
+               or last_state not in (None, OK) or dt >= c.kf_max_interval_s * c.skip_parallax_margin
+               or self.parallax_rate * dt >= c.skip_parallax_margin * c.kf_parallax_frac * self.width)
+        self.skipped = 0 if due else self.skipped + 1
+        return due
 
     def keyframe_due(self, track: FrameTrack, t: float) -> bool:
         """Keyframe policy: enough parallax, too little overlap left, too long since the last, or degrading."""

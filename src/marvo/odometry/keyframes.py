@@ -10,7 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, scale_log_ratio, unit_baseline_depths
+from marvo.geometry.two_view import unit_baseline_depths
+from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, scale_log_ratio
 from marvo.odometry.smoother import VisualConstraint
 
 #: the inlier count (confidence-weighted) and coverage at which the base sigmas hold

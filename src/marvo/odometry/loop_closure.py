@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 
 from marvo.errors import MarvoError
 from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_angle_deg
-from marvo.odometry.frontend import sampson_px, translation_given_rotation
+from marvo.geometry.two_view import sampson_px, translation_given_rotation
 
 #: a homography with at least this fraction of the essential matrix's inliers means a planar scene
 PLANAR_INLIER_RATIO = 0.8
@@ -130,10 +130,16 @@ def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_
 
 def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
                 cfg: LoopConfig) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate."""
-    m = matcher.match(img_i, img_j)
-    k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
+    """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate.
+
+    A matcher that is not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's
+    next leg) upside down: image j is then matched turned by 180 deg and its keypoints turned back."""
     T_est = np.linalg.inv(T_i) @ T_j
+    turn = not getattr(matcher, "rotation_invariant", True) and abs(np.degrees(np.arctan2(T_est[1, 0], T_est[0, 0]))) > 90.0
+    m = matcher.match(img_i, np.ascontiguousarray(np.rot90(img_j, 2)) if turn else img_j)
+    k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
+    if turn:
+        k1 = np.array([img_j.shape[1] - 1, img_j.shape[0] - 1], float) - k1
     if cfg.rotation == "estimate":
         # the direction with the estimate's rotation held: 2-point RANSAC, robust to many outliers
         R_meas = T_est[:3, :3]

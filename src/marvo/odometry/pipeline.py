@@ -19,7 +19,7 @@ from tqdm import tqdm
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
 from marvo.io.sequence import Sequence
-from marvo.odometry.frontend import LOST, FrameTrack, KeyframeTracker
+from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses, write_jsonl, write_poses_tum
@@ -29,19 +29,34 @@ from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother
 
 log = logging.getLogger("marvo.odometry")
 
-#: The odometry's default matcher is the one that tracks best in the measurements (docs/odometry.md):
-#: on the demo's 20 s 7C survey, ORB (on CLAHE frames) gave SE(3) ATE 1.2 % of the path, SIFT 16.9 %,
-#: and the shipped `marvo` weights (550 CPU training steps) 60 %. `--matcher marvo` runs the learned one.
+#: The odometry's default matcher: `orb` (on CLAHE frames) until the learned matcher meets the odometry's
+#: targets in `marvo bench vo` (docs/odometry.md has the measurements); `--matcher marvo` runs PARA-LoFTR.
 DEFAULT_MATCHER = "orb"
 #: rad/s: the gyro-bias prior when the dive starts moving (typical MEMS turn-on bias)
 MOVING_START_GYRO_BIAS_SIGMA = 0.01
 
 
+#: learned (detector-free) matchers as the odometry runs them: each frame is encoded once and its encoding
+#: reused when it becomes the keyframe, and at most 400 coarse matches are refined (docs/odometry.md)
+LEARNED_MATCHERS = ("marvo", "marvo-nophys", "loftr")
+LEARNED_ODOMETRY_OPTIONS = {"encode_separately": True, "max_matches": 400}
+#: a learned matcher skips up to this many frames while no keyframe is due (FrontendConfig.max_skipped_frames)
+LEARNED_MAX_SKIPPED_FRAMES = 3
+
+
 def load_matcher(name: str | None):
-    """The named matcher, or the odometry's default (``DEFAULT_MATCHER``)."""
+    """The named matcher (default ``DEFAULT_MATCHER``) with the options the odometry runs it with."""
     from marvo.matching import get_matcher
 
-    return get_matcher(name or DEFAULT_MATCHER)
+    name = (name or DEFAULT_MATCHER).lower()
+    return get_matcher(name, **(LEARNED_ODOMETRY_OPTIONS if name in LEARNED_MATCHERS else {}))
+
+
+def frontend_config(matcher) -> FrontendConfig:
+    """The front end's settings for ``matcher``: learned matchers match only when a keyframe may be due."""
+    if getattr(matcher, "name", "") in LEARNED_MATCHERS:
+        return FrontendConfig(max_skipped_frames=LEARNED_MAX_SKIPPED_FRAMES)
+    return FrontendConfig()
 
 
 class _Faults:
@@ -96,7 +111,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
 
     matcher_obj = load_matcher(matcher)
     prepare = preprocessor_for(matcher_obj)
-    tracker = KeyframeTracker(matcher_obj, K, width, height)
+    tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj))
     smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
                                 depth.lever_arm if depth is not None else None)
     kf = KeyframeLog()
@@ -110,9 +125,20 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     bar = tqdm(total=n_frames, desc="marvo run", unit="frame", disable=not progress, dynamic_ncols=True)
     lost_run = False
     k = -1
+    skipped: list[int] = []  # frames not matched since the last match: they take its tracking state
+    last_state = None
+    matched = 0
+    cost_s = {"read": 0.0, "match": 0.0, "two_view": 0.0, "backend": 0.0}  # wall seconds per stage
     for i in range(n_frames):
         t = float(times[i])
+        last = i == n_frames - 1
+        if k >= 0 and not last and not tracker.wants_match(t, last_state):
+            skipped.append(i)
+            bar.update(1)
+            continue
+        t_read = time.perf_counter()
         image = _read_frame(seq, i, faults, prepare)
+        cost_s["read"] += time.perf_counter() - t_read
         if k < 0:
             if image is not None:
                 k = 0
@@ -130,14 +156,20 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             # gyro rotation keyframe -> frame, in camera axes as the tracker wants it (X_frame = R X_kf + t)
             R_b = R_bi @ gyro.advance(t) @ R_bi.T
             R_prior = (R_bs.T @ R_b @ R_bs).T
+        t_track = time.perf_counter()
         track = tracker.track(image, R_prior) if image is not None else FrameTrack(state=LOST)
+        matched += image is not None
+        cost_s["match"] += track.match_ms * 1e-3
+        cost_s["two_view"] += time.perf_counter() - t_track - track.match_ms * 1e-3
         frame_state[i] = track.state
+        frame_state[skipped] = track.state
+        skipped.clear()
+        last_state = track.state
         if track.state == LOST and not lost_run:
             faults.warn("tracking_lost", "visual tracking lost at t=%.2f s (frame %d): IMU and pressure carry the state", t, i)
         elif track.state != LOST and lost_run:
             log.info("visual tracking re-initialised at t=%.2f s (frame %d)", t, i)
         lost_run = track.state == LOST
-        last = i == n_frames - 1
         if tracker.keyframe_due(track, t) or (last and image is not None) or (last and t > kf.times[-1]):
             k += 1
             pim = None
@@ -153,9 +185,10 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
             smoother.add_keyframe(k, t, pim, [cons] if cons is not None else [], z_meas=z,
                                   z_sigma=depth.sigma if depth is not None else 0.05)
             backend_ms = (time.perf_counter() - t0) * 1e3
+            cost_s["backend"] += backend_ms * 1e-3
             kf.add(k, i, t, track, cons, smoother, backend_ms=backend_ms)
             if image is not None:
-                tracker.set_keyframe(image, t, k)
+                tracker.set_keyframe(image, t, k, last_track=track)
                 if gyro is not None:
                     gyro.reset(t, smoother.estimates[k].bias.gyroscope())
             thumbs.append(_thumbnail(image) if image is not None else None)
@@ -165,10 +198,11 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     bar.close()
     if k < 0:
         raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
-    wall_s = time.perf_counter() - t_wall
-
+    t_loops = time.perf_counter()
     loops, pgo_info, frame_T = _close_loops_and_write(out, seq, kf, smoother, T_bs, thumbs, matcher_obj, K, prepare,
                                                       depth, times, use_pgo)
+    cost_s["loops_pgo_and_outputs"] = time.perf_counter() - t_loops
+    wall_s = time.perf_counter() - t_wall
 
     duration = float(times[-1] - times[0]) if n_frames > 1 else 0.0
     backend = np.array(kf.backend_ms) if kf.backend_ms else np.zeros(1)
@@ -179,7 +213,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
         "pgo": pgo_info, "loops": len(loops), "wall_s": wall_s, "duration_s": duration,
         "real_time_factor": duration / max(wall_s, 1e-9),
         "backend_ms_p50": float(np.percentile(backend, 50)), "backend_ms_p95": float(np.percentile(backend, 95)),
-        "tracking": states, "faults": faults.counts,
+        "tracking": states, "faults": faults.counts, "matched_frames": matched,
+        "cost_ms_per_frame": {key: 1e3 * v / n_frames for key, v in cost_s.items()},
     }
     if seq.groundtruth is not None:
         from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
