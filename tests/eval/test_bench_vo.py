@@ -1,21 +1,30 @@
-"""The benchmark's BENCHMARKS.md handling: only its own section changes."""
-from marvo.eval.bench_vo import SECTION, markdown_section
+"""The benchmark's BENCHMARKS.md handling: only its own section changes; targets read off the rows."""
+from marvo.eval.bench_vo import SECTION, markdown_section, target_lines
 from marvo.io.atomic import replace_markdown_section as replace_section
 
 
+def _row(method, **kw):
+    row = {"method": method, "ate_sim3_m": 0.5, "ate_se3_m": 0.7, "rpe_deg_per_m": 0.2, "drift_pct": 1.5,
+           "path_m": 40.0, "vertical_rmse_m": 0.01, "rtf": 1.2, "backend_p95_ms": 4.0, "matcher": "orb",
+           "tracked": 1.0, "match_ms_per_frame": 20.0, "loops": 2}
+    row.update(kw)
+    return row
+
+
 def _results():
-    row = {"method": "MARVO", "ate_sim3_m": 0.5, "ate_se3_m": 0.7, "rpe_deg_per_m": 0.2, "drift_pct": 1.5,
-           "path_m": 40.0, "vertical_rmse_m": 0.01, "rtf": 1.2, "backend_p95_ms": 4.0, "matcher": "sift"}
-    base = dict(row, method="ORB VO (frame-to-frame)", ate_se3_m=None, vertical_rmse_m=None, backend_p95_ms=None)
-    return [{"dive": "survey 7C", "rows": [row, base]}, {"dive": "loop 7C", "rows": [dict(row, ate_sim3_m=1.5), base]}]
+    base = _row("ORB VO (frame-to-frame)", ate_se3_m=None, vertical_rmse_m=None, backend_p95_ms=None, tracked=None)
+    return [{"dive": "survey 7C 60s seed 3 320x240", "rows": [_row("MARVO (orb)"), _row("MARVO (marvo)", ate_se3_m=0.1, rtf=0.8, match_ms_per_frame=120.0), base]},
+            {"dive": "survey 9C 60s seed 6 640x480", "rows": [_row("MARVO (orb)", ate_sim3_m=1.5, tracked=0.1, ate_se3_m=20.0),
+                                                              _row("MARVO (marvo)", tracked=0.95, ate_se3_m=1.0), base]}]
 
 
-def test_markdown_section_averages_over_dives():
+def test_markdown_section_averages_over_dives_and_names_front_ends():
     md = markdown_section(_results(), "marvo bench vo", quick=False)
     assert md.startswith(SECTION + "\n")
-    assert "| MARVO | 1.000 | 0.700 |" in md  # mean of 0.5 and 1.5
+    assert "| MARVO (orb) | 1.000 | 10.350 |" in md  # means of 0.5/1.5 and 0.7/20
     assert "| ORB VO (frame-to-frame) | 0.500 | n/a |" in md
-    assert "`marvo bench vo`" in md
+    assert "320x240, 640x480" in md and "`marvo bench vo`" in md
+    assert "| survey 9C 60s seed 6 640x480 | 40.0 | MARVO (orb) | 1.500 | 20.000 | 50.00 |" in md
 
 
 def test_replace_section_keeps_other_sections():
@@ -30,15 +39,18 @@ def test_replace_section_keeps_other_sections():
 
 
 def test_target_lines_read_the_targets_off_the_rows():
-    from marvo.eval.bench_vo import target_lines
-
     res = _results()
-    slam = {"method": "ORB-SLAM3 mono", "ate_sim3_m": 2.0, "ate_se3_m": None, "rpe_deg_per_m": 1.0,
-            "drift_pct": 5.0, "path_m": 40.0, "vertical_rmse_m": None, "rtf": 3.0, "backend_p95_ms": None, "matcher": "orb"}
+    slam = _row("ORB-SLAM3 mono", ate_sim3_m=2.0, ate_se3_m=None, vertical_rmse_m=None, backend_p95_ms=None, rtf=3.0)
     for d in res:
         d["rows"].append(dict(slam))
-    res[0]["dive"] = "survey 7C 60s seed 1"
     text = "\n".join(target_lines(res))
-    assert "1.75 % of the path (target < 1 %): MISSED" in text  # 0.7 m SE(3) ATE over 40 m
+    # 0.1 m of 40 m = 0.25 % for the learned front end, 0.7 m = 1.75 % for orb
+    assert "MARVO (marvo), SE(3) ATE on 7C surveys: 0.25 % (survey 7C 60s seed 3 320x240) (target <= 0.5 %): met" in text
+    assert "MARVO (orb), SE(3) ATE on 7C surveys: 1.75 %" in text and "MISSED" in text
+    assert "MARVO (orb) on 9C surveys and transects: survey 9C 60s seed 6 640x480: 10 % tracked, 50.00 %" in text
+    assert "MARVO (marvo) on 9C surveys and transects: survey 9C 60s seed 6 640x480: 95 % tracked, 2.50 % (target >= 90 % tracked and <= 3 %): met" in text
+    assert "MARVO (marvo) no worse than MARVO (orb) (SE(3) ATE, same dive): met on every dive." in text
+    assert "real-time factor 0.80-1.20 (target >= 1) and matcher cost 20-120 ms per frame" in text
     assert "median 0.50, worst 0.75 over 2 dives (target <= 0.4)" in text  # 0.5/2 and 1.5/2
-    assert "4.0-4.0 ms" in text and "1.20-1.20" in text
+    res[1]["rows"][1]["ate_se3_m"] = 30.0
+    assert "MISSED on 1 dive(s): survey 9C 60s seed 6 640x480." in "\n".join(target_lines(res))

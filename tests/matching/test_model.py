@@ -40,14 +40,17 @@ class _FixedModel(torch.nn.Module):
 
     conf = {"image_size": (64, 48)}
 
-    def forward(self, data):
+    def encode(self, images):
+        return {"feat_c": images, "feat_f": images, "para": None}
+
+    def match_encoded(self, enc0, enc1, max_matches=None):
         k = torch.tensor([[0.0, 0.0], [63.0, 47.0], [31.5, 23.5]])
         return {"keypoints0": k, "keypoints1": k, "confidence": torch.ones(3)}
 
 
 def test_matches_are_mapped_back_to_input_pixels():
     m = LearnedMatcher.__new__(LearnedMatcher)
-    m.model, m.size = _FixedModel(), (64, 48)
+    m.model, m.size, m.max_matches, m.encode_separately = _FixedModel(), (64, 48), None, False
     rng = np.random.default_rng(0)
     out = m.match(rng.random((96, 128, 3)), rng.random((48, 64)))
     # image0 is twice the model size: model pixel x maps to (x + 0.5) * 2 - 0.5
@@ -82,6 +85,46 @@ def test_bad_inputs_have_defined_results(untrained, case):
         assert n > 0
         assert (out["keypoints1"][:, 0] <= w - 1).all() and (out["keypoints1"][:, 1] <= h - 1).all()
         assert (out["keypoints0"] >= -0.5).all() and (out["keypoints0"][:, 0] < 160).all()
+
+
+def test_match_cap_keeps_the_most_confident_spread_over_the_image():
+    import cv2
+
+    from marvo.matching.para_loftr import spread_top_k
+
+    rng = np.random.default_rng(2)
+    img = cv2.GaussianBlur((rng.random((240, 320, 3)) * 255).astype(np.uint8), (5, 5), 1.5)
+    pair = (img, np.roll(img, 5, axis=1))
+    full = LearnedMatcher.from_shipped("marvo").match(*pair)
+    capped = LearnedMatcher.from_shipped("marvo", max_matches=100).match(*pair)
+    assert len(full["confidence"]) > 300 and len(capped["confidence"]) == 100
+    # the cap keeps good matches: the 5 px shift, and matches in every part of the image
+    assert np.median(np.abs(capped["keypoints1"][:, 0] - capped["keypoints0"][:, 0] - 5)) < 1.0
+    cells = {(int(x // 80), int(y // 80)) for x, y in capped["keypoints0"]}
+    assert len(cells) == 12
+    # two squares: the best of each comes before the second best of either
+    conf = torch.tensor([0.9, 0.8, 0.7, 0.95, 0.1])
+    pts = torch.tensor([[1.0, 1], [2, 2], [3, 3], [50, 50], [51, 51]])
+    assert spread_top_k(conf, pts, 3, 40.0).tolist() == [3, 0, 1]
+    assert spread_top_k(conf, pts, 5, 40.0).tolist() == [3, 0, 1, 4, 2]
+
+
+def test_separate_encodings_are_reused_and_match_like_the_pair(untrained):
+    rng = np.random.default_rng(3)
+    img = (rng.random((120, 160, 3)) * 255).astype(np.uint8)
+    untrained.encode_separately = True
+    try:
+        calls = []
+        encode = untrained.model.encode
+        untrained.model.encode = lambda *a, **k: calls.append(1) or encode(*a, **k)
+        a = untrained.match(img, np.roll(img, 2, axis=0))
+        untrained.match(img, np.roll(img, 4, axis=0))
+        assert len(calls) == 3  # the reference image once, each other image once
+        untrained.model.encode = encode
+    finally:
+        untrained.encode_separately = False
+        untrained.model.encode = encode
+    assert len(a["confidence"]) > 0 and a["keypoints0"].shape == a["keypoints1"].shape
 
 
 def test_presets_and_unknown_names():

@@ -1,11 +1,13 @@
 """``marvo bench vo``: the paper's Table 2 on generated dives, written to BENCHMARKS.md.
 
-Methods: MARVO (default matcher, IMU, pressure, loop closures and PGO), MARVO with ``orb`` as the
-matcher, and (full run only) MARVO without IMU and without pressure; frame-to-frame ORB VO; ORB-SLAM3 monocular (when pyorbslam3 is
-installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
+Methods: MARVO (IMU, pressure, loop closures and PGO) with each front end of ``FRONT_ENDS``, each row
+named by its front end ("MARVO (orb)", "MARVO (marvo)"), and (full run only) the default front end without
+IMU and without pressure; frame-to-frame ORB VO; ORB-SLAM3 monocular and mono-inertial (when pyorbslam3
+is installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
 cannot be downloaded here). Every trajectory is scored after Sim(3) alignment, as in the paper; MARVO's
-metric trajectories also after SE(3). Dives: ``--quick`` one 20 s survey in 3C water; otherwise 3 water
-types x survey/transect/loop, 60 s each.
+metric trajectories also after SE(3). Dives (``QUICK_DIVES``, ``FULL_DIVES``): 3 water types x
+survey/transect/loop at 320x240 and a 7C survey, 9C survey and 9C transect at the simulator's default
+640x480; ``--quick`` the same kinds of dive, 20 s each.
 """
 from __future__ import annotations
 
@@ -25,37 +27,36 @@ from marvo.io.atomic import atomic_write_text, write_markdown_section
 log = logging.getLogger("marvo.eval")
 
 SECTION = "## Visual odometry"
-# 7C frames from the simulator are currently blank backscatter at the survey altitude (std < 1/255), so
-# the quick check uses 3C, whose frames carry texture; the full run keeps 7C and 9C.
-QUICK_DIVES = [("survey", "3C", 20.0)]
-FULL_DIVES = [(traj, water, 60.0) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
-RESOLUTION = (320, 240)
+#: (trajectory, water, seconds, resolution); a dive's seed is its index, so the first nine keep the seeds
+#: of the earlier 320x240-only tables; every run has a 9C survey and transect and both resolutions
+FULL_DIVES = ([(traj, water, 60.0, (320, 240)) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
+              + [("survey", "7C", 60.0, (640, 480)), ("survey", "9C", 60.0, (640, 480)), ("transect", "9C", 60.0, (640, 480))])
+QUICK_DIVES = [("survey", "7C", 20.0, (320, 240)), ("survey", "9C", 20.0, (320, 240)), ("transect", "9C", 20.0, (320, 240)),
+               ("survey", "7C", 20.0, (640, 480))]
 RATE_HZ = 10.0
+#: every MARVO row runs one of these front ends and is named after it
+FRONT_ENDS = ("orb", "marvo")
 
 
-def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str) -> Path:
+def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str, resolution=(320, 240)) -> Path:
     try:
         from marvo.sim.dive import synth_dive
     except ImportError as err:
         raise MarvoError(f"the dive simulator (marvo.sim.dive) is not available ({err}); it generates the benchmark dives") from err
-    synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=RESOLUTION,
+    synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=resolution,
                rate=RATE_HZ, camera="down", progress=False)
     return out
 
 
 def _marvo_variants(quick: bool):
-    """MARVO configurations; the sensor ablations only in the full run (each costs a run of the default matcher).
-
-    The "orb instead of the learned matcher" row is left out while ``orb`` is the default (it would repeat
-    the first row).
-    """
+    """MARVO configurations: one row per front end, named after it; the sensor ablations (default front end)
+    only in the full run."""
     from marvo.odometry.pipeline import DEFAULT_MATCHER
 
-    runs = [("MARVO", {})]
-    if DEFAULT_MATCHER != "orb":
-        runs.append(("MARVO orb matcher", {"matcher": "orb"}))
+    runs = [(f"MARVO ({m})", {"matcher": m}) for m in FRONT_ENDS]
     if not quick:
-        runs += [("MARVO no IMU", {"use_imu": False}), ("MARVO no pressure", {"use_pressure": False})]
+        runs += [(f"MARVO ({DEFAULT_MATCHER}) no IMU", {"matcher": DEFAULT_MATCHER, "use_imu": False}),
+                 (f"MARVO ({DEFAULT_MATCHER}) no pressure", {"matcher": DEFAULT_MATCHER, "use_pressure": False})]
     return runs
 
 
@@ -80,7 +81,8 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
                      "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
                      "path_m": sim3["path_length_m"], "vertical_rmse_m": sim3["vertical_rmse_m"],
                      "rtf": s["real_time_factor"], "backend_p95_ms": s["backend_ms_p95"], "matcher": s["matcher"],
-                     "loops": s.get("loops")})
+                     "loops": s.get("loops"), "tracked": (s["tracking"]["ok"] + s["tracking"]["degraded"]) / s["frames"],
+                     "match_ms_per_frame": s["cost_ms_per_frame"]["match"], "cost_ms_per_frame": s["cost_ms_per_frame"]})
     baselines = [("ORB VO (frame-to-frame)", lambda o: run_orb_vo(seq, o))]
     if vocabulary is not None:
         from marvo.eval.orbslam import run_orbslam3
@@ -114,55 +116,85 @@ def _fmt(v, spec=".3f"):
 def markdown_section(results: list[dict], command: str, quick: bool) -> str:
     """The BENCHMARKS.md section: mean over dives per method, then every dive."""
     methods = list(dict.fromkeys(r["method"] for d in results for r in d["rows"]))
+    sizes = sorted({d["dive"].split()[-1] for d in results if "x" in d["dive"].split()[-1]})
     lines = [SECTION, "", f"Measured by `{command}` on {platform.node() or 'this machine'} "
-             f"({time.strftime('%Y-%m-%d')}), {len(results)} generated dive(s) at {RESOLUTION[0]}x{RESOLUTION[1]}, "
-             f"{RATE_HZ:g} Hz camera, 200 Hz IMU, pressure. ATE after Sim(3) alignment (as the paper's Table 2); "
-             "SE(3) ATE for the metric MARVO runs; RPE over 1 m segments; drift KITTI-style over 10-50 % of the path.",
-             "", "| method | ATE Sim(3) (m) | ATE SE(3) (m) | RPE (deg/m) | drift (%) | real-time factor | back end p95 (ms) |",
-             "|---|---|---|---|---|---|---|"]
+             f"({time.strftime('%Y-%m-%d')}), {len(results)} generated dive(s) at {', '.join(sizes) or 'n/a'}, "
+             f"{RATE_HZ:g} Hz camera, 200 Hz IMU, pressure. Each MARVO row names its front end (matcher). "
+             "ATE after Sim(3) alignment (as the paper's Table 2); SE(3) ATE for the metric MARVO runs; RPE over "
+             "1 m segments; drift KITTI-style over 10-50 % of the path; tracked: share of frames ok or degraded; "
+             "match: matcher ms per frame of the dive (frames skipped while no keyframe is due cost none).",
+             "", "| method | ATE Sim(3) (m) | ATE SE(3) (m) | RPE (deg/m) | drift (%) | tracked | match (ms/frame) | real-time factor | back end p95 (ms) |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for m in methods:
         rows = [r for d in results for r in d["rows"] if r["method"] == m]
 
         def mean(key):
-            vals = [r[key] for r in rows if r[key] is not None and np.isfinite(r[key])]
+            vals = [r[key] for r in rows if r.get(key) is not None and np.isfinite(r[key])]
             return float(np.mean(vals)) if vals else None
 
         lines.append(f"| {m} | {_fmt(mean('ate_sim3_m'))} | {_fmt(mean('ate_se3_m'))} | {_fmt(mean('rpe_deg_per_m'))} | "
-                     f"{_fmt(mean('drift_pct'), '.2f')} | {_fmt(mean('rtf'), '.2f')} | {_fmt(mean('backend_p95_ms'), '.1f')} |")
+                     f"{_fmt(mean('drift_pct'), '.2f')} | {_fmt(mean('tracked'), '.2f')} | {_fmt(mean('match_ms_per_frame'), '.0f')} | "
+                     f"{_fmt(mean('rtf'), '.2f')} | {_fmt(mean('backend_p95_ms'), '.1f')} |")
     lines += [""] + target_lines(results)
-    lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | vertical RMSE | drift % | loops |", "|---|---|---|---|---|---|---|---|"]
+    lines += ["", "Per dive:", "", "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | ATE SE(3) % | vertical RMSE | drift % | tracked | loops |",
+              "|---|---|---|---|---|---|---|---|---|---|"]
     for d in results:
         for r in d["rows"]:
+            pct = 100 * r["ate_se3_m"] / r["path_m"] if r.get("ate_se3_m") is not None and r.get("path_m") else None
             lines.append(f"| {d['dive']} | {_fmt(r['path_m'], '.1f')} | {r['method']} | {_fmt(r['ate_sim3_m'])} | "
-                         f"{_fmt(r['ate_se3_m'])} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
-                         f"{_fmt(r.get('loops'), 'd')} |")
+                         f"{_fmt(r['ate_se3_m'])} | {_fmt(pct, '.2f')} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
+                         f"{_fmt(r.get('tracked'), '.2f')} | {_fmt(r.get('loops'), 'd')} |")
     if quick:
-        lines += ["", "(`--quick`: one short dive; the full run uses 9 dives of 60 s.)"]
+        lines += ["", "(`--quick`: 20 s dives; the full run uses 60 s dives.)"]
     return "\n".join(lines) + "\n"
 
 
+def _pct(r):
+    return 100 * r["ate_se3_m"] / r["path_m"] if r and r.get("ate_se3_m") is not None and r.get("path_m") else None
+
+
 def target_lines(results: list[dict]) -> list[str]:
-    """Issue 4's targets read off the rows: ATE % of path on 7C surveys, ratio to ORB-SLAM3, timings."""
+    """The odometry's targets read off the rows: the learned front end's SE(3) ATE % of the path on 7C surveys
+    (<= 0.5 %) and 9C dives (>= 90 % tracked, <= 3 %), never worse than the orb front end on the same dive, ratio
+    to ORB-SLAM3, timings."""
     def row(d, method):
         return next((r for r in d["rows"] if r["method"] == method), None)
 
     out = []
-    pct = [100 * r["ate_se3_m"] / r["path_m"] for d in results if "survey 7C" in d["dive"]
-           for r in [row(d, "MARVO")] if r and r["ate_se3_m"] is not None and r["path_m"]]
-    if pct:
-        out.append(f"- SE(3) ATE of MARVO on 7C survey dives: {', '.join(f'{p:.2f}' for p in pct)} % of the path "
-                   f"(target < 1 %): {'met' if max(pct) < 1 else 'MISSED'}.")
+    learned = next((f"MARVO ({m})" for m in FRONT_ENDS if m != "orb"), None)
+    for method in [f"MARVO ({m})" for m in FRONT_ENDS]:
+        pct = [(d["dive"], _pct(row(d, method))) for d in results if "survey 7C" in d["dive"]]
+        pct = [(n, p) for n, p in pct if p is not None]
+        if pct:
+            out.append(f"- {method}, SE(3) ATE on 7C surveys: {', '.join(f'{p:.2f} % ({n})' for n, p in pct)} "
+                       f"(target <= 0.5 %): {'met' if max(p for _, p in pct) <= 0.5 else 'MISSED'}.")
+        nine = [(d["dive"], row(d, method)) for d in results if " 9C " in f" {d['dive']} " and "loop" not in d["dive"]]
+        nine = [(n, r) for n, r in nine if r is not None and r.get("tracked") is not None]
+        if nine:
+            ok = all(r["tracked"] >= 0.9 and (_pct(r) or np.inf) <= 3.0 for _, r in nine)
+            cells = ", ".join(f"{n}: {100 * r['tracked']:.0f} % tracked, {_fmt(_pct(r), '.2f')} %" for n, r in nine)
+            out.append(f"- {method} on 9C surveys and transects: {cells} (target >= 90 % tracked and <= 3 %): "
+                       f"{'met' if ok else 'MISSED'}.")
+    if learned:
+        worse = [d["dive"] for d in results for a, b in [(row(d, learned), row(d, "MARVO (orb)"))]
+                 if a and b and a.get("ate_se3_m") is not None and b.get("ate_se3_m") is not None and a["ate_se3_m"] > b["ate_se3_m"]]
+        out.append(f"- {learned} no worse than MARVO (orb) (SE(3) ATE, same dive): "
+                   + ("met on every dive." if not worse else f"MISSED on {len(worse)} dive(s): {'; '.join(worse)}."))
+        rtf = [r["rtf"] for d in results for r in [row(d, learned)] if r and r.get("rtf") is not None]
+        mms = [r["match_ms_per_frame"] for d in results for r in [row(d, learned)] if r and r.get("match_ms_per_frame") is not None]
+        if rtf:
+            out.append(f"- {learned} real-time factor {min(rtf):.2f}-{max(rtf):.2f} (target >= 1) and matcher cost "
+                       f"{min(mms):.0f}-{max(mms):.0f} ms per frame (target <= 100 ms).")
+    base_method = f"MARVO ({FRONT_ENDS[0]})"
     for base in ("ORB-SLAM3 mono", "ORB-SLAM3 mono-inertial"):
-        ratios = [a["ate_sim3_m"] / b["ate_sim3_m"] for d in results for a, b in [(row(d, "MARVO"), row(d, base))]
+        ratios = [a["ate_sim3_m"] / b["ate_sim3_m"] for d in results for a, b in [(row(d, base_method), row(d, base))]
                   if a and b and a["ate_sim3_m"] is not None and b["ate_sim3_m"]]
         if ratios:
-            out.append(f"- MARVO / {base} Sim(3) ATE: median {np.median(ratios):.2f}, worst {max(ratios):.2f} over "
+            out.append(f"- {base_method} / {base} Sim(3) ATE: median {np.median(ratios):.2f}, worst {max(ratios):.2f} over "
                        f"{len(ratios)} dives" + (" (target <= 0.4)." if base == "ORB-SLAM3 mono" else "."))
-    p95 = [r["backend_p95_ms"] for d in results for r in [row(d, "MARVO")] if r and r["backend_p95_ms"] is not None]
-    rtf = [r["rtf"] for d in results for r in [row(d, "MARVO")] if r and r["rtf"] is not None]
+    p95 = [r["backend_p95_ms"] for d in results for r in d["rows"] if r["method"].startswith("MARVO (") and r["backend_p95_ms"] is not None]
     if p95:
-        out.append(f"- back-end update p95 per dive: {min(p95):.1f}-{max(p95):.1f} ms (target <= 5 ms); real-time "
-                   f"factor of the default pipeline {min(rtf):.2f}-{max(rtf):.2f} (target >= 1).")
+        out.append(f"- back-end update p95 per dive and front end: {min(p95):.1f}-{max(p95):.1f} ms (target <= 5 ms).")
     try:
         load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
         out.append(f"- load average (1, 5, 15 min) when the table was written: {load} on {os.cpu_count()} CPUs; "
@@ -191,10 +223,10 @@ def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path
             write_vocabulary(vocabulary, build_vocabulary(desc, owners, 10, 3 if quick else 4), 10, 3 if quick else 4)
         except ImportError:
             log.warning("pyorbslam3 not installed: ORB-SLAM3 left out (pip install 'marvo[orbslam]')")
-        for n, (traj, water, seconds) in enumerate(dives):
-            name = f"{traj} {water} {seconds:g}s seed {n}"
+        for n, (traj, water, seconds, size) in enumerate(dives):
+            name = f"{traj} {water} {seconds:g}s seed {n} {size[0]}x{size[1]}"
             print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
-            seq = _synth(tmp / f"dive{n}", seconds, n, water, traj)
+            seq = _synth(tmp / f"dive{n}", seconds, n, water, traj, size)
             results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary, quick)})
     command = "marvo bench vo" + (" --quick" if quick else "")
     section = markdown_section(results, command, quick)

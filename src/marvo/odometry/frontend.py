@@ -1,7 +1,7 @@
 """Keyframe front end: match each frame against the last keyframe, relative pose, keyframe selection.
 
-Per frame the tracker gives a ``FrameTrack``: the essential-matrix relative pose to the keyframe (RANSAC,
-cheirality), its inliers, their spatial coverage, the rotation-compensated parallax, and a tracking state:
+Per frame the tracker gives a ``FrameTrack``: the relative pose to the keyframe (the gyro's rotation with
+a 2-point RANSAC direction, or without an IMU the homography or essential matrix), its inliers, their spatial coverage, the rotation-compensated parallax, and a tracking state:
 ``ok`` (enough well-spread inliers), ``degraded`` (few) or ``lost`` (no usable pose).
 """
 from __future__ import annotations
@@ -36,7 +36,6 @@ class FrontendConfig:
     # (at least half the keypoint grid of a detector-free matcher, whose image0 keypoints are grid cells
     # and image1 keypoints refined positions, so the same seabed point is never the same keypoint)
     min_ratio_points: int = 8
-    prior_rotation_tol_deg: float = 0.0
     # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
     # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway)
     max_skipped_frames: int = 0
@@ -136,11 +135,10 @@ class KeyframeTracker:
     def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:
         """Match ``image`` against the keyframe and estimate the relative pose.
 
-        The two-view model is the homography or the essential matrix, whichever scores higher
-        (``select_two_view_model``). ``R_prior`` (camera axes, keyframe to frame, from the gyro) settles
-        the rotation/translation ambiguity of small baselines over flat seafloor: it picks among the
-        homography's decompositions, and when the model's rotation still disagrees with it, the
-        translation is re-estimated with the rotation held at the prior.
+        With ``R_prior`` (camera axes, keyframe to frame, from the gyro) the rotation is held at it and
+        only the translation direction is estimated (2-point RANSAC): over a flat seafloor the two-view
+        rotation trades against the direction. Without it the homography or the essential matrix gives
+        the pose, whichever explains the matches better (``select_two_view_model``).
         """
         import time
 
@@ -157,24 +155,27 @@ class KeyframeTracker:
         rotation_from_prior = False
         model = "none"
         if np.median(np.linalg.norm(k1 - k0, axis=1)) >= c.low_parallax_px:
-            try:
-                two_view = select_two_view_model(k0, k1, self.K, c.ransac_px, R_prior)
-            except cv2.error:
-                two_view = None  # degenerate point sets (e.g. no motion at all) make OpenCV's solvers assert
-            if two_view is not None:
-                R, t, model = two_view.R, two_view.t, two_view.model
-                if model == "homography":
-                    # the decomposition's direction is noisy; refit it on all matches with its rotation held
-                    t = translation_given_rotation(k0, k1, R, self.K, c.ransac_px)[0]
-            if R_prior is not None and (R is None or t is None or rotation_angle_deg(R_prior.T @ R) > c.prior_rotation_tol_deg):
+            if R_prior is not None:
+                # the gyro's rotation over a keyframe interval is far better than any two-view rotation
+                # here (docs/odometry.md: 0.16 deg off for the homography, 3.9 deg for the essential matrix)
                 R = R_prior
                 t, inl = translation_given_rotation(k0, k1, R_prior, self.K, c.ransac_px)
                 rotation_from_prior = True
                 model = "prior-rotation"
-            elif R is not None and t is not None:
-                # count inliers by the epipolar (Sampson) error, not by recoverPose's cheirality test,
-                # which rejects most points at small baselines where depth signs are noise
-                inl = sampson_px(k0, k1, R, t, self.K) < c.ransac_px
+            else:
+                try:
+                    two_view = select_two_view_model(k0, k1, self.K, c.ransac_px)
+                except cv2.error:
+                    two_view = None  # degenerate point sets (e.g. no motion at all) make OpenCV's solvers assert
+                if two_view is not None:
+                    R, t, model = two_view.R, two_view.t, two_view.model
+                    if model == "homography":
+                        # the decomposition's direction is noisy; refit it on all matches with its rotation held
+                        t = translation_given_rotation(k0, k1, R, self.K, c.ransac_px)[0]
+                if R is not None and t is not None:
+                    # count inliers by the epipolar (Sampson) error, not by recoverPose's cheirality test,
+                    # which rejects most points at small baselines where depth signs are noise
+                    inl = sampson_px(k0, k1, R, t, self.K) < c.ransac_px
         if R is None or t is None:
             model = "rotation"
             # too little motion for an essential matrix: a pure rotation explains the matches

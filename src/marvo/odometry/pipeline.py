@@ -49,7 +49,12 @@ def load_matcher(name: str | None):
     from marvo.matching import get_matcher
 
     name = (name or DEFAULT_MATCHER).lower()
-    return get_matcher(name, **(LEARNED_ODOMETRY_OPTIONS if name in LEARNED_MATCHERS else {}))
+    if name not in LEARNED_MATCHERS:
+        return get_matcher(name)
+    try:
+        return get_matcher(name, **LEARNED_ODOMETRY_OPTIONS)
+    except MarvoError as err:
+        raise MarvoError(f"{err}; or run the classical front end with --matcher orb") from err
 
 
 def frontend_config(matcher) -> FrontendConfig:
@@ -86,6 +91,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     pose_graph_se2.g2o, log.jsonl and summary.json; with ground truth also metrics.json and plots.
     Returns the summary dict (with ``metrics`` when ground truth exists).
     """
+    # weights that do not load stop the run here, before any frame is read
+    matcher_obj = load_matcher(matcher)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     seq = Sequence.open(sequence_path)
@@ -109,7 +116,6 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
         for a, b in depth.spike_events():
             faults.warn("pressure_spike", "pressure spike at t=%.2f-%.2f s: readings ignored (Huber-robust depth factor)", a, b)
 
-    matcher_obj = load_matcher(matcher)
     prepare = preprocessor_for(matcher_obj)
     tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj))
     smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
