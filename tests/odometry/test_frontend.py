@@ -73,3 +73,41 @@ def test_coverage_and_adaptive_covariance():
     assert adaptive_variance_scale(75.0, 0.5) == pytest.approx(2.0)
     assert adaptive_variance_scale(150.0, 0.25) == pytest.approx(2.0)
     assert adaptive_variance_scale(1.0, 0.0) == 400.0
+
+
+class _NoMatcher:
+    name = "stub"
+
+
+def test_frames_are_skipped_only_while_no_keyframe_can_be_due():
+    from marvo.odometry.frontend import FrameTrack, FrontendConfig, KeyframeTracker
+
+    cfg = FrontendConfig(max_skipped_frames=3)  # keyframe bound: 5 % of 320 px = 16 px
+    tr = KeyframeTracker(_NoMatcher(), K, 320, 240, cfg)
+    tr.set_keyframe(None, 0.0, 0)
+    assert tr.wants_match(0.1, "ok")  # no parallax rate yet: match
+    tr.set_keyframe(None, 0.4, 1, last_track=FrameTrack(state="ok", parallax_px=16.0))  # 40 px/s
+    assert tr.parallax_rate == pytest.approx(40.0)
+    # 0.1 s and 0.2 s after the keyframe: 4 and 8 px predicted, under 0.85 x 16 px: skipped
+    assert not tr.wants_match(0.5, "ok") and not tr.wants_match(0.6, "ok")
+    assert tr.wants_match(0.75, "ok")  # 14 px >= 13.6 px: a keyframe may be due
+    assert tr.wants_match(0.5, "degraded")  # never skip after a track that was not ok
+    slow = KeyframeTracker(_NoMatcher(), K, 320, 240, cfg)
+    slow.set_keyframe(None, 0.0, 0)
+    slow.set_keyframe(None, 1.0, 1, last_track=FrameTrack(state="ok", parallax_px=1.0))
+    assert [slow.wants_match(1.0 + 0.1 * i, "ok") for i in range(1, 6)] == [False, False, False, True, False]
+    every = KeyframeTracker(_NoMatcher(), K, 320, 240, FrontendConfig())
+    every.set_keyframe(None, 0.0, 0, last_track=None)
+    every.parallax_rate = 1.0
+    assert every.wants_match(0.1, "ok")  # max_skipped_frames 0: every frame is matched
+
+
+def test_detector_free_matchers_widen_the_scale_ratio_association():
+    from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
+
+    class _Grid(_NoMatcher):
+        def keypoint_grid_px(self, width, height):
+            return 8.0 * width / 320
+
+    assert KeyframeTracker(_Grid(), K, 640, 480).cfg.ratio_match_px == 8.0
+    assert KeyframeTracker(_NoMatcher(), K, 640, 480).cfg.ratio_match_px == FrontendConfig().ratio_match_px

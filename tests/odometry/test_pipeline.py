@@ -105,3 +105,33 @@ def test_tiny_sequences_still_get_poses(tmp_path, seconds, frames):
     t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
     assert len(t) == frames and np.all(np.isfinite(xyz))
     assert summary["faults"]["no_metrics"] == 1 and "metrics" not in summary
+
+
+def test_learned_front_end_tracks_a_dive_end_to_end_and_skips_frames(tmp_path):
+    """PARA-LoFTR as the odometry runs it (each frame encoded once, matches capped, frames skipped while no
+    keyframe is due) on the 160x120 flat-floor dive."""
+    seq = write_dive(tmp_path / "seq", seconds=6.0)
+    summary = run_sequence(seq, tmp_path / "out", matcher="marvo", use_pgo=False, progress=False)
+    m = summary["metrics"]
+    assert summary["matcher"] == "marvo"
+    assert summary["tracking"]["lost"] <= 2 and summary["tracking"]["ok"] + summary["tracking"]["degraded"] >= 58
+    assert m["ate_se3_m"] < 0.05 * m["path_length_m"], m
+    assert m["vertical_rmse_m"] < 0.015, m
+    # frames were skipped, and every frame still has a pose and a state
+    assert 10 <= summary["matched_frames"] < 55
+    assert sum(summary["tracking"].values()) == 60
+    assert {"read", "match", "two_view", "backend", "loops_pgo_and_outputs"} <= set(summary["cost_ms_per_frame"])
+
+
+def test_learned_weights_that_do_not_load_stop_the_run_before_any_frame(tmp_path, capsys, monkeypatch):
+    from marvo.matching import weights
+
+    seq = write_dive(tmp_path / "seq", seconds=1.0)
+    broken = tmp_path / "marvo-small.pt"
+    broken.write_bytes(b"PK\x03\x04 truncated")
+    monkeypatch.setattr(weights, "shipped_path", lambda model, preset: broken)
+    rc = main(["run", str(seq), "--out", str(tmp_path / "out"), "--matcher", "marvo"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert str(broken) in err and "--matcher orb" in err
+    assert not (tmp_path / "out").exists()

@@ -5,7 +5,7 @@ each matcher's matches are scored against the stored depth and poses, and the fr
 (``KeyframeTracker.track``, given the true rotation as its gyro prior, as a well-calibrated IMU gives it)
 is compared with the true relative pose:
 
-- ``precision@1px``, ``precision@3px``: the share of matches whose keyframe point, unprojected with the
+- ``precision@1px``, ``precision@3px``: the share of matches (after the front end's sub-pixel refinement) whose keyframe point, unprojected with the
   true depth and moved by the true pose, lands within 1 or 3 px of the match in the frame;
 - ``rot_err_deg``, ``dir_err_deg``: the tracker's rotation and translation direction against the truth;
 - ``essential_rot_err_deg``, ``essential_dir_err_deg``: the essential matrix alone (no prior);
@@ -67,6 +67,12 @@ def check_pair(seq, a: int, b: int, matcher, prepare, K: np.ndarray, T_a: np.nda
     img_b = prepare(seq.image(b))
     m = matcher.match(tracker.kf_image, img_b)
     k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
+    if tracker.refine and len(k0):  # the matches as the front end uses them
+        from marvo.matching.refine import refine_matches_subpixel
+        from marvo.odometry.preprocess import contrast_normalise
+
+        k1, _ = refine_matches_subpixel(tracker.kf_gray, contrast_normalise(img_b), k0, k1,
+                                        tracker.cfg.subpixel_window_px, tracker.cfg.subpixel_max_shift_px)
     row = {"frames": [int(a), int(b)], "baseline_m": float(np.linalg.norm(t_true)),
            "true_rot_deg": rotation_angle_deg(R_true), "matches": len(k0)}
     depth = seq.depth(a)

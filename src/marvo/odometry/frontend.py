@@ -14,6 +14,8 @@ from scipy.spatial import cKDTree
 
 from marvo.geometry import rotation_angle_deg
 from marvo.geometry.two_view import rotation_from_matches, sampson_px, select_two_view_model, translation_given_rotation
+from marvo.matching.refine import refine_matches_subpixel
+from marvo.odometry.preprocess import contrast_normalise
 
 OK, DEGRADED, LOST = "ok", "degraded", "lost"
 
@@ -39,6 +41,10 @@ class FrontendConfig:
     # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
     # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway)
     max_skipped_frames: int = 0
+    # detector-free matches are refined to sub-pixel by Lucas-Kanade on CLAHE frames (matching/refine.py):
+    # the translation direction's median error fell from 0.66 to 0.12 deg on the 7C survey's pairs
+    subpixel_window_px: int = 15
+    subpixel_max_shift_px: float = 2.0
     skip_parallax_margin: float = 0.85  # match once the predicted parallax reaches this share of the keyframe bound
 
 
@@ -114,6 +120,8 @@ class KeyframeTracker:
         self.kf_image: np.ndarray | None = None
         self.parallax_rate: float | None = None  # px/s over the last keyframe interval
         self.skipped = 0
+        self.refine = grid is not None and cfg.subpixel_window_px > 0
+        self.kf_gray: np.ndarray | None = None
         self.kf_time: float | None = None
         self.kf_id: int | None = None
         self.best_inliers = 0
@@ -128,6 +136,7 @@ class KeyframeTracker:
         elif last_track is not None:
             self.parallax_rate = None
         self.kf_image = image
+        self.kf_gray = contrast_normalise(image) if self.refine and image is not None else None
         self.kf_time = t
         self.kf_id = kf_id
         self.best_inliers = 0
@@ -147,6 +156,9 @@ class KeyframeTracker:
         m = self.matcher.match(self.kf_image, image)
         ms = (time.perf_counter() - t0) * 1e3
         k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
+        if self.refine and len(k0):
+            k1, _ = refine_matches_subpixel(self.kf_gray, contrast_normalise(image), k0, k1, c.subpixel_window_px,
+                                            c.subpixel_max_shift_px)
         conf = np.asarray(m["confidence"], float)
         n = len(k0)
         if n < c.min_inliers:
