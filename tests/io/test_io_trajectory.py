@@ -109,3 +109,17 @@ def test_groundtruth_csv_with_a_wrong_column_count(tmp_path):
     (tmp_path / "data.csv").write_text("#timestamp,...\n1403715273262142976,1,2,3,1,0,0,0\n")
     with pytest.raises(MarvoError, match="8 columns, expected 17"):
         read_euroc_groundtruth(tmp_path / "data.csv")
+
+
+def test_progress_bars_write_few_lines_off_a_terminal():
+    import io
+    import time
+
+    from marvo.io.progress import progress_bar
+
+    log = io.StringIO()  # not a terminal
+    for _ in progress_bar(range(40), file=log, desc="frames"):
+        time.sleep(0.02)  # 0.8 s: plain tqdm (0.1 s interval) would write about 9 lines
+    lines = [ln for ln in log.getvalue().replace("\r", "\n").splitlines() if ln.strip()]
+    assert 1 <= len(lines) <= 3, lines
+    assert "40/40" in lines[-1]

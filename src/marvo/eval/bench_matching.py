@@ -25,7 +25,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error, rotation_angle_deg
@@ -250,7 +250,7 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None
     load_before = os.getloadavg()[0]
     for split in splits:
         n = min(10, per_split) if split == "rgbd-real" and quick else (10 if split == "rgbd-real" else per_split)
-        for pair in tqdm(cached_pairs(split, n, cache, validation), total=n, desc=f"bench matching {split}", unit="pair"):
+        for pair in progress_bar(cached_pairs(split, n, cache, validation), total=n, desc=f"bench matching {split}", unit="pair"):
             if len(timing_pairs) < 3:
                 timing_pairs.append(pair)
             for name, m in loaded.items():

@@ -12,7 +12,7 @@ import logging
 import time
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.sequence import Sequence
@@ -44,7 +44,7 @@ def run_orb_vo(sequence_path, out_tum, progress: bool = False) -> dict:
     lost = 0
     t0 = time.perf_counter()
     prev_image = None
-    for i in tqdm(range(n), desc="orb-vo", unit="frame", disable=not progress):
+    for i in progress_bar(range(n), desc="orb-vo", unit="frame", disable=not progress):
         try:
             image = contrast_normalise(seq.image(i))
         except (MarvoError, OSError, ValueError):

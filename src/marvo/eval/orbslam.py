@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
@@ -92,7 +92,7 @@ def run_orbslam3(sequence_path, out_tum, vocabulary, inertial: bool = False, pro
     imu_t = seq.imu[:, 0] * 1e-9 if noise is not None else None
     t0 = time.perf_counter()
     try:
-        for i in tqdm(range(n), desc="orb-slam3", unit="frame", disable=not progress):
+        for i in progress_bar(range(n), desc="orb-slam3", unit="frame", disable=not progress):
             try:
                 image = contrast_normalise(seq.image(i))
             except (MarvoError, OSError, ValueError):

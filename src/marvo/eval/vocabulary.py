@@ -14,7 +14,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_open
@@ -154,7 +154,7 @@ def vocab_command(frames, out, k=10, levels=4) -> int:
         if not path.exists():
             raise MarvoError(f"{path}: not found; pass image folders or sequence folders")
         imgs.extend(_frames_of(path, max_frames=400))
-    desc, owners = orb_descriptors(tqdm(imgs, desc="ORB features", unit="frame"))
+    desc, owners = orb_descriptors(progress_bar(imgs, desc="ORB features", unit="frame"))
     # k^L leaves need a few descriptors each; past ~200k descriptors the tree stops improving
     if len(desc) > 200_000:
         sel = np.random.default_rng(0).choice(len(desc), 200_000, replace=False)

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.io.sequence import SequenceWriter
 
@@ -42,7 +42,7 @@ def write_synthetic(out: Path, frames: int, w: int, h: int, rate_hz: float = 10.
         writer.write_camera_yaml(np.array([[0.8 * w, 0, w / 2], [0, 0.8 * w, h / 2], [0, 0, 1]]), None, (w, h),
                                  rate_hz, np.eye(4))
         write_s = write_cpu_s = 0.0
-        for k in tqdm(range(frames), desc="writing frames", unit="frame"):
+        for k in progress_bar(range(frames), desc="writing frames", unit="frame"):
             rgb, depth, water = _frame(k, w, h, rng)
             start, cpu_start = time.perf_counter(), time.process_time()
             writer.add_frame(k * step_ns + step_ns, rgb, depth_m=depth, water=water)

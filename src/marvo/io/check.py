@@ -13,7 +13,7 @@ import time
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.sequence import Sequence
@@ -35,7 +35,7 @@ def check_sequence(path: str, progress: bool = True, **options: Any) -> dict[str
         opened_s = time.perf_counter() - start
         depth_frames = water_frames = 0
         decode_start, decode_cpu_start = time.perf_counter(), time.process_time()
-        for frame in tqdm(seq, total=len(seq), desc="checking frames", unit="frame", disable=not progress):
+        for frame in progress_bar(seq, total=len(seq), desc="checking frames", unit="frame", disable=not progress):
             if seq.depth(frame.index) is not None:
                 depth_frames += 1
             if seq.water(frame.index) is not None:

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_save_npz
@@ -70,7 +70,7 @@ def match_command(image0=None, image1=None, pairs=None, out=None, matcher=None, 
     if out_dir.suffix == ".npz":
         raise MarvoError(f"--out {out}: with --pairs, --out is a folder (DIR/<line index>.npz)")
     out_dir.mkdir(parents=True, exist_ok=True)
-    for i, (p0, p1) in enumerate(tqdm(listed, desc=f"match ({m.name})", unit="pair")):
+    for i, (p0, p1) in enumerate(progress_bar(listed, desc=f"match ({m.name})", unit="pair")):
         result = m.match(read_image(p0), read_image(p1))
         save_matches(out_dir / f"{i}.npz", result)
         if viz:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import gtsam
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
@@ -128,7 +128,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     R_bi = noise.T_BS[:3, :3] if noise is not None else np.eye(3)  # body <- IMU axes
 
     t_wall = time.perf_counter()
-    bar = tqdm(total=n_frames, desc="marvo run", unit="frame", disable=not progress, dynamic_ncols=True)
+    bar = progress_bar(total=n_frames, desc="marvo run", unit="frame", disable=not progress, dynamic_ncols=True)
     lost_run = False
     k = -1
     skipped: list[int] = []  # frames not matched since the last match: they take its tracking state

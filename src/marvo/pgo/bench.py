@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text, write_markdown_section
@@ -68,7 +68,7 @@ def run_bench(quick: bool) -> list[dict]:
     jobs += [(n, g, name, opts) for n, g in graphs for name, opts in RL_VARIANTS.items()]
     jobs += [(n, g, "default", None) for n, g in graphs]
     jobs.sort(key=lambda j: [n for n, _ in graphs].index(j[0]))
-    for name, graph, label, opts in tqdm(jobs, desc="bench pgo", unit="run"):
+    for name, graph, label, opts in progress_bar(jobs, desc="bench pgo", unit="run"):
         method = "rl+lm" if label.startswith("rl+lm") else label
         rl_options = {**(opts or {}), "agent": agent}
         t0 = time.perf_counter()

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D, PoseGraph3D, read_pose_graph, write_g2o
@@ -76,7 +76,7 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
     else:
         # a short rollout keeps the default cheaper than Shonan from a random start (BENCHMARKS.md)
         rl_short = {"steps": DEFAULT_RL_STEPS, **(rl_options or {})}
-        stages = tqdm(total=4, desc="default", unit="stage", disable=None, leave=False)
+        stages = progress_bar(total=4, desc="default", unit="stage", disable=None, leave=False)
         tried = {}
         for name, run in (("lm", lambda: solvers.lm_2d(graph)),
                           ("lago+lm", lambda: solvers.lm_2d(graph, solvers.lago_2d(graph))),

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D
@@ -55,7 +55,7 @@ def rl_refine_rotations(graph: PoseGraph2D, agent: RecurrentSAC | None = None, b
     obs, info = env.reset()
     hidden = None
     # disable=None: a bar on a terminal, silent in logs and tests
-    with torch.no_grad(), tqdm(total=steps, desc="rl refine", unit="step", disable=None, leave=False) as bar:
+    with torch.no_grad(), progress_bar(total=steps, desc="rl refine", unit="step", disable=None, leave=False) as bar:
         for _ in range(steps):
             bar.update(1)
             action, hidden = agent.act(obs, hidden, deterministic)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_bytes, atomic_write_text
@@ -95,7 +95,7 @@ def train(out: str | Path, steps: int | None = None, beta: float = 0.5, resume: 
     warmup_until = step + conf["warmup_steps"]
     next_ckpt = (step // conf["checkpoint_every"] + 1) * conf["checkpoint_every"]
     t0 = time.time()
-    bar = tqdm(total=conf["steps"], initial=step, desc="train pgo", unit="step", disable=not progress)
+    bar = progress_bar(total=conf["steps"], initial=step, desc="train pgo", unit="step", disable=not progress)
     while step < conf["steps"]:
         agent.eval()
         episode = run_episode(env, agent, rng, random_actions=step < warmup_until)

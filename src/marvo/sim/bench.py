@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.io.atomic import atomic_write_text, write_markdown_section
 from marvo.sim.camera import CameraRig
@@ -40,7 +40,7 @@ def measure_render(width: int, height: int, frames: int, camera: str = "down", s
     render_view(scene, poses[0], rig.K, width, height, water, rng=noise)  # warm-up: bakes the ground
     stages = {"geometry": 0.0, "shading": 0.0, "water": 0.0}
     wall, cpu = time.perf_counter(), time.process_time()
-    for T in tqdm(poses[1:], desc=f"bench {width}x{height} {camera}", unit="frame", leave=False):
+    for T in progress_bar(poses[1:], desc=f"bench {width}x{height} {camera}", unit="frame", leave=False):
         t0 = time.perf_counter()
         geo = cast_view(scene, T, rig.K, width, height)
         t1 = time.perf_counter()

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
@@ -111,7 +111,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
         depth_true = baro.sensor_depth(traj.state(_seconds(t_p)))
         writer.write_pressure(t_p, baro.pressure(depth_true, offset_pa, streams["pressure"]), baro.sensor_yaml())
         t_cam = sample_times_ns(seconds, rig.rate_hz)
-        for t_ns in tqdm(t_cam, desc=f"rendering {out.name}", unit="frame", disable=not progress):
+        for t_ns in progress_bar(t_cam, desc=f"rendering {out.name}", unit="frame", disable=not progress):
             T_WC = body_to_world(traj.state(_seconds([t_ns])))[0] @ rig.T_BS
             view = render_view(scene, T_WC, rig.K, width, height, water_params, rng=streams["image"])
             writer.add_frame(int(t_ns), view["rgb"], view["depth"],

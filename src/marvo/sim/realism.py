@@ -14,7 +14,7 @@ import sys
 
 import cv2
 import numpy as np
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.physics.water import JERLOV_TYPES, sample_water, water_group
 from marvo.sim.render import cast_view, shade_view, through_water
@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = {"in air": [local_contrast(through_water(g, r)["rgb"]) for g, r in views]}
     brightest = {}
     rng = np.random.default_rng(1)
-    for name in tqdm(JERLOV_TYPES, desc="water types", unit="type"):
+    for name in progress_bar(JERLOV_TYPES, desc="water types", unit="type"):
         group = water_group(name)
         for k in range(4):
             water = sample_water(rng, name)

@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 import yaml
 from scipy import ndimage
-from tqdm import tqdm
+from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_imwrite, atomic_save_npz, atomic_write_text
@@ -58,7 +58,7 @@ def synth_underwater(input, out, water=None, seed=0, depth_scale=None, intrinsic
     params = sample_water(np.random.default_rng(seed), water)
     noise_rng = np.random.default_rng([seed, 1])
 
-    for pair in tqdm(pairs, desc=f"synth underwater ({params.type_name})", unit="frame"):
+    for pair in progress_bar(pairs, desc=f"synth underwater ({params.type_name})", unit="frame"):
         rgb = read_rgb(pair.rgb)
         depth = read_depth(pair.depth, scale, rgb.shape[:2], pair.rgb)
         valid = depth > 0
