@@ -41,6 +41,14 @@ def seafloor_texture(seed: int = 0) -> np.ndarray:
     return np.clip((tex - tex.min()) / (np.ptp(tex) + 1e-6) * 255, 0, 255).astype(np.uint8)
 
 
+def floor_depth(T_wc: gtsam.Pose3, K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Exact z-depth (m) of the flat floor in every pixel of camera T_wc."""
+    R, c = T_wc.rotation().matrix(), np.asarray(T_wc.translation())
+    u, v = np.meshgrid(np.arange(size[0]), np.arange(size[1]))
+    rays = np.stack([u, v, np.ones_like(u)], -1).astype(float) @ np.linalg.inv(K).T  # z = 1 in the camera
+    return ((FLOOR_Z - c[2]) / (rays @ R.T)[..., 2]).astype(np.float32)
+
+
 def render(texture: np.ndarray, T_wc: gtsam.Pose3, K: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """The image of the flat floor seen from camera pose T_wc (OpenCV camera axes)."""
     R, c = T_wc.rotation().matrix(), np.asarray(T_wc.translation())
@@ -53,7 +61,7 @@ def render(texture: np.ndarray, T_wc: gtsam.Pose3, K: np.ndarray, size: tuple[in
 def write_dive(root: Path, seconds: float = 6.0, rate: float = 10.0, size=(160, 120), seed: int = 0,
                blackout: tuple[float, float] | None = None, truncate_frame: int | None = None,
                imu_gap: tuple[float, float] | None = None, pressure_spikes: int = 0,
-               with_imu: bool = True, with_pressure: bool = True, noise: bool = True) -> Path:
+               with_imu: bool = True, with_pressure: bool = True, noise: bool = True, with_depth: bool = False) -> Path:
     rng = np.random.default_rng(seed)
     tex = seafloor_texture(seed)
     w, h = size
@@ -69,7 +77,8 @@ def write_dive(root: Path, seconds: float = 6.0, rate: float = 10.0, size=(160, 
                 img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
             if blackout is not None and blackout[0] <= t < blackout[1]:
                 img = np.zeros_like(img)
-            wr.add_frame(t_offset_ns + int(round(t * 1e9)), img)
+            depth = floor_depth(syn.body_pose(t).compose(T_bs), K, size) if with_depth else None
+            wr.add_frame(t_offset_ns + int(round(t * 1e9)), img, depth_m=depth)
         if with_imu:
             imu = syn.imu_samples(0.0, seconds + 0.5)
             if noise:

@@ -23,19 +23,8 @@ from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_a
 
 
 def groundtruth_camera_poses(seq, frames) -> np.ndarray:
-    """True T_WC (N, 4, 4) of camera frames ``frames`` (ground-truth sample nearest each frame's time)."""
-    from scipy.spatial.transform import Rotation
-
-    gt = seq.camera_trajectory()
-    if gt is None:
-        raise MarvoError(f"{seq.root}: no ground truth (state_groundtruth_estimate0); the check needs it")
-    t_gt, xyz, quat = gt
-    times = seq.timestamps_ns[np.asarray(frames)].astype(np.float64) * 1e-9
-    near = np.abs(t_gt[None, :] - times[:, None]).argmin(axis=1)
-    T = np.tile(np.eye(4), (len(near), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat(quat[near]).as_matrix()
-    T[:, :3, 3] = xyz[near]
-    return T
+    """True T_WC (N, 4, 4) of camera frames ``frames``."""
+    return seq.groundtruth_camera_poses(seq.timestamps_ns[np.asarray(frames)].astype(np.float64) * 1e-9)
 
 
 def reprojection_error_px(k0: np.ndarray, k1: np.ndarray, depth0: np.ndarray, T_10: np.ndarray, K: np.ndarray) -> np.ndarray:

@@ -194,21 +194,6 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
     return loops
 
 
-def _groundtruth_camera_poses(seq, times: np.ndarray, sequence_path) -> np.ndarray:
-    """Ground-truth camera poses T_WC (N,4,4) at the ground-truth samples nearest to ``times`` (s)."""
-    from scipy.spatial.transform import Rotation
-
-    gt = seq.camera_trajectory()
-    if gt is None:
-        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); the check needs it")
-    t_gt, xyz, quat = gt
-    near = np.abs(t_gt[None, :] - np.asarray(times, float)[:, None]).argmin(axis=1)
-    T = np.tile(np.eye(4), (len(near), 1, 1))
-    T[:, :3, :3] = Rotation.from_quat(quat[near]).as_matrix()
-    T[:, :3, 3] = xyz[near]
-    return T
-
-
 def revisit_check(sequence_path, pairs: int = 8, ratios=(0.8, 0.9, 1.0), seed: int = 0) -> list[dict]:
     """How matchable the revisits of a dive with ground truth are: ``pairs`` frame pairs at least
     ``min_time_gap_s`` apart whose true camera positions lie within the candidate radius, matched by ORB at
@@ -224,7 +209,7 @@ def revisit_check(sequence_path, pairs: int = 8, ratios=(0.8, 0.9, 1.0), seed: i
     K = camera_calibration(seq)[0]
     frames = np.arange(0, len(seq), 5)
     t_f = seq.timestamps_ns[frames].astype(np.float64) * 1e-9
-    T = _groundtruth_camera_poses(seq, t_f, sequence_path)
+    T = seq.groundtruth_camera_poses(t_f)
     cands = [(a, b) for a, b in cKDTree(T[:, :3, 3]).query_pairs(cfg.radius_m) if abs(t_f[b] - t_f[a]) >= cfg.min_time_gap_s]
     if not cands:
         raise MarvoError(f"{sequence_path}: no revisit within {cfg.radius_m} m and {cfg.min_time_gap_s} s apart")
@@ -264,7 +249,7 @@ def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
              if not (abs(ids[b] - ids[a]) <= 1 and abs(times[ids[b]] - times[ids[a]]) < LoopConfig.min_time_gap_s)]
     seq = Sequence.open(sequence_path)
     # one ground-truth lookup for every keyframe the loops touch
-    T_gt = _groundtruth_camera_poses(seq, np.array([times[i] for i in ids]), sequence_path)
+    T_gt = seq.groundtruth_camera_poses([times[i] for i in ids])
     rows = []
     for a, b, m in loops:
         T_meas = _from7(np.asarray(m))
