@@ -181,7 +181,9 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
         matcher = matcher.with_ratio(cfg.classical_ratio)
     times = np.asarray(kf.times)
     loops = []
-    for score, i, j in candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg):
+    # in order of the older keyframe: consecutive candidates share image i, whose encoding a learned
+    # matcher keeps (LearnedMatcher encode_separately), so each candidate costs one new image, not two
+    for score, i, j in sorted(candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg), key=lambda c: (c[1], c[2])):
         try:
             img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
         except (MarvoError, OSError, ValueError):
