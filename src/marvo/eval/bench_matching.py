@@ -25,11 +25,11 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.geometry import estimate_relative_pose, pose_auc, relative_pose_error, rotation_angle_deg
 from marvo.io.atomic import atomic_save_npz, atomic_write_text, write_markdown_section
+from marvo.io.progress import progress_bar
 
 GROUPS = {"clear": ("I", "II"), "coastal": ("1C", "3C", "5C"), "turbid": ("7C", "9C")}
 MATCHERS = ("orb", "sift", "xfeat", "xfeat-lg", "loftr", "marvo-nophys", "marvo")

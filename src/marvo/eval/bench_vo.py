@@ -113,6 +113,10 @@ def _fmt(v, spec=".3f"):
     return "n/a" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
 
+def _pct(r):
+    return 100 * r["ate_se3_m"] / r["path_m"] if r and r.get("ate_se3_m") is not None and r.get("path_m") else None
+
+
 def markdown_section(results: list[dict], command: str, quick: bool) -> str:
     """The BENCHMARKS.md section: mean over dives per method, then every dive."""
     methods = list(dict.fromkeys(r["method"] for d in results for r in d["rows"]))
@@ -140,17 +144,12 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
               "|---|---|---|---|---|---|---|---|---|---|"]
     for d in results:
         for r in d["rows"]:
-            pct = 100 * r["ate_se3_m"] / r["path_m"] if r.get("ate_se3_m") is not None and r.get("path_m") else None
             lines.append(f"| {d['dive']} | {_fmt(r['path_m'], '.1f')} | {r['method']} | {_fmt(r['ate_sim3_m'])} | "
-                         f"{_fmt(r['ate_se3_m'])} | {_fmt(pct, '.2f')} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
+                         f"{_fmt(r['ate_se3_m'])} | {_fmt(_pct(r), '.2f')} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
                          f"{_fmt(r.get('tracked'), '.2f')} | {_fmt(r.get('loops'), 'd')} |")
     if quick:
         lines += ["", "(`--quick`: 20 s dives; the full run uses 60 s dives.)"]
     return "\n".join(lines) + "\n"
-
-
-def _pct(r):
-    return 100 * r["ate_se3_m"] / r["path_m"] if r and r.get("ate_se3_m") is not None and r.get("path_m") else None
 
 
 def target_lines(results: list[dict]) -> list[str]:

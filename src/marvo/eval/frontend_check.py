@@ -1,12 +1,14 @@
 """The odometry front end against ground truth, pair by pair (``python -m marvo.eval.frontend_check``).
 
-Each matcher runs as ``marvo run`` runs it (``pipeline.load_matcher``). For keyframe pairs of a generated dive (the consecutive keyframes of a run, or every ``--gap``-th frame),
-each matcher's matches are scored against the stored depth and poses, and the front end's two-view pose
-(``KeyframeTracker.track``, given the true rotation as its gyro prior, as a well-calibrated IMU gives it)
+Each matcher runs as ``marvo run`` runs it (``pipeline.load_matcher``). For keyframe pairs of a generated
+dive (the consecutive keyframes of a run, or every ``--gap``-th frame), the matches the front end uses
+(``KeyframeTracker.match``) are scored against the stored depth and poses, and its two-view pose
+(``KeyframeTracker.pose``, given the true rotation as its gyro prior, as a well-calibrated IMU gives it)
 is compared with the true relative pose:
 
-- ``precision@1px``, ``precision@3px``: the share of matches (after the front end's sub-pixel refinement) whose keyframe point, unprojected with the
-  true depth and moved by the true pose, lands within 1 or 3 px of the match in the frame;
+- ``precision@1px``, ``precision@3px``: the share of matches (after the front end's sub-pixel refinement)
+  whose keyframe point, unprojected with the true depth and moved by the true pose, lands within 1 or 3 px
+  of the match in the frame;
 - ``rot_err_deg``, ``dir_err_deg``: the tracker's rotation and translation direction against the truth;
 - ``essential_rot_err_deg``, ``essential_dir_err_deg``: the essential matrix alone (no prior);
 - ``inliers`` and which model the tracker took.
@@ -54,14 +56,7 @@ def check_pair(seq, a: int, b: int, matcher, prepare, K: np.ndarray, T_a: np.nda
     tracker = KeyframeTracker(matcher, K, w, h, frontend_config(matcher))
     tracker.set_keyframe(prepare(seq.image(a)), 0.0, 0)
     img_b = prepare(seq.image(b))
-    m = matcher.match(tracker.kf_image, img_b)
-    k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
-    if tracker.refine and len(k0):  # the matches as the front end uses them
-        from marvo.matching.refine import refine_matches_subpixel
-        from marvo.odometry.preprocess import contrast_normalise
-
-        k1, _ = refine_matches_subpixel(tracker.kf_gray, contrast_normalise(img_b), k0, k1,
-                                        tracker.cfg.subpixel_window_px, tracker.cfg.subpixel_max_shift_px)
+    k0, k1, conf, ms = tracker.match(img_b)  # the matches as the front end uses them
     row = {"frames": [int(a), int(b)], "baseline_m": float(np.linalg.norm(t_true)),
            "true_rot_deg": rotation_angle_deg(R_true), "matches": len(k0)}
     depth = seq.depth(a)
@@ -74,7 +69,7 @@ def check_pair(seq, a: int, b: int, matcher, prepare, K: np.ndarray, T_a: np.nda
     rel = estimate_relative_pose(k0, k1, K, K, thresh_px=tracker.cfg.ransac_px) if len(k0) >= 5 else None
     row["essential_rot_err_deg"] = None if rel is None else rotation_angle_deg(R_true.T @ rel.R)
     row["essential_dir_err_deg"] = None if rel is None else angle_between_deg(rel.t, t_true)
-    track = tracker.track(img_b, R_true)
+    track = tracker.pose(k0, k1, conf, ms, R_prior=R_true)
     row.update(state=track.state, inliers=track.num_inliers, parallax_px=track.parallax_px,
                model=track.model, rotation_from_prior=track.rotation_from_prior)
     row["rot_err_deg"] = None if track.R is None else rotation_angle_deg(R_true.T @ track.R)

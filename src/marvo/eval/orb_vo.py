@@ -12,12 +12,12 @@ import logging
 import time
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
+from marvo.geometry.two_view import unit_baseline_depths
+from marvo.io.progress import progress_bar
 from marvo.io.sequence import Sequence
 from marvo.matching import get_matcher
-from marvo.geometry.two_view import unit_baseline_depths
 from marvo.odometry.frontend import FrontendConfig, KeyframeTracker, scale_log_ratio
 from marvo.odometry.outputs import write_poses_tum
 from marvo.odometry.preprocess import contrast_normalise

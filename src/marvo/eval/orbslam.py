@@ -13,10 +13,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
+from marvo.io.progress import progress_bar
 from marvo.io.sequence import Sequence
 from marvo.odometry.outputs import write_poses_tum
 from marvo.odometry.preprocess import contrast_normalise

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_open
+from marvo.io.progress import progress_bar
 from marvo.odometry.preprocess import contrast_normalise
 
 log = logging.getLogger("marvo.eval")

@@ -64,6 +64,12 @@ def estimate_relative_pose(
     return RelativePose(R=R, t=t / max(np.linalg.norm(t), 1e-12), inliers=inl, num_inliers=int(n))
 
 
+def skew(v: np.ndarray) -> np.ndarray:
+    """The cross-product matrix [v]x, so that skew(a) @ b == cross(a, b)."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
 def rotation_angle_deg(R: np.ndarray) -> float:
     """Angle of a rotation matrix in degrees."""
     c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from marvo.geometry.pose import estimate_relative_pose, rotation_angle_deg
+from marvo.geometry.pose import estimate_relative_pose, rotation_angle_deg, skew
 
 
 def rotation_from_matches(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, thresh_px: float):
@@ -37,8 +37,7 @@ def sampson_px(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: 
     Kinv = np.linalg.inv(K)
     x0 = np.c_[k0, np.ones(len(k0))] @ Kinv.T
     x1 = np.c_[k1, np.ones(len(k1))] @ Kinv.T
-    tx = np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
-    E = tx @ R
+    E = skew(t) @ R
     Ex0 = x0 @ E.T
     Etx1 = x1 @ E
     num = np.sum(x1 * Ex0, axis=1) ** 2
@@ -144,7 +143,7 @@ def epipolar_score(R: np.ndarray, t: np.ndarray, k0: np.ndarray, k1: np.ndarray,
     both images, bounded at chi2_1dof and credited with the chi2_2dof constant (ORB-SLAM's fundamental
     score), so the two models' scores compare."""
     Kinv = np.linalg.inv(K)
-    F = Kinv.T @ (np.array([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]]) @ R) @ Kinv
+    F = Kinv.T @ skew(t) @ R @ Kinv
     h0, h1 = np.c_[k0, np.ones(len(k0))], np.c_[k1, np.ones(len(k1))]
     l1, l0 = h0 @ F.T, h1 @ F  # epipolar lines in image 1 and in image 0
     num = np.sum(h1 * l1, axis=1) ** 2

@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
+from marvo.io.progress import progress_bar
 from marvo.io.sequence import SequenceWriter
 
 IMU_PARAMS = {"gyroscope_noise_density": 1.7e-4, "gyroscope_random_walk": 2e-5,

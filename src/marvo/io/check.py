@@ -13,9 +13,9 @@ import time
 from typing import Any
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
+from marvo.io.progress import progress_bar
 from marvo.io.sequence import Sequence
 
 

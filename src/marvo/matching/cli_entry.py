@@ -5,10 +5,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_save_npz
+from marvo.io.progress import progress_bar
 from marvo.matching.registry import get_matcher
 
 

@@ -58,7 +58,7 @@ class LearnedMatcher(Matcher):
         self.model = model.eval()
         self.max_matches = max_matches
         self.encode_separately = encode_separately
-        self._encodings: OrderedDict[bytes, dict] = OrderedDict()
+        self._encodings: OrderedDict[bytes, tuple[dict, float, float]] = OrderedDict()  # (encoding, sx, sy)
         # the backbone's convolutions run about 25 % faster on channels-last tensors here (oneDNN)
         self.model.backbone.to(memory_format=torch.channels_last)
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x

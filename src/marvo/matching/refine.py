@@ -4,7 +4,8 @@ A detector-free matcher places image0's keypoints on its coarse grid and regress
 a small window; on the generated 7C dives those positions carry per-pair biases of up to half a pixel
 (docs/odometry.md), enough to turn the translation direction of a short baseline by a degree. Aligning a
 patch around each keypoint0 in image1, starting from the matcher's position, removes most of that:
-precision at 1 px rose from 0.72 to 0.94 on the 60 s 7C survey.
+precision at 1 px rose from 0.74 to 0.97 on the 60 s 7C survey's pairs (``python -m
+marvo.eval.frontend_check``, docs/odometry.md).
 """
 from __future__ import annotations
 

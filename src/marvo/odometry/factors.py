@@ -16,7 +16,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 
-from marvo.odometry.lie import right_jacobian_inverse, skew, so3_log
+from marvo.geometry.pose import skew
+from marvo.odometry.lie import right_jacobian_inverse, so3_log
 
 
 def _camera_rotation_translation(T_wb: gtsam.Pose3, T_bs: gtsam.Pose3) -> tuple[np.ndarray, np.ndarray]:

@@ -1,7 +1,8 @@
 """Keyframe front end: match each frame against the last keyframe, relative pose, keyframe selection.
 
 Per frame the tracker gives a ``FrameTrack``: the relative pose to the keyframe (the gyro's rotation with
-a 2-point RANSAC direction, or without an IMU the homography or essential matrix), its inliers, their spatial coverage, the rotation-compensated parallax, and a tracking state:
+a 2-point RANSAC direction, or without an IMU the homography or essential matrix), its inliers, their
+spatial coverage, the rotation-compensated parallax, and a tracking state:
 ``ok`` (enough well-spread inliers), ``degraded`` (few) or ``lost`` (no usable pose).
 """
 from __future__ import annotations
@@ -42,7 +43,8 @@ class FrontendConfig:
     # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway)
     max_skipped_frames: int = 0
     # detector-free matches are refined to sub-pixel by Lucas-Kanade on CLAHE frames (matching/refine.py):
-    # the translation direction's median error fell from 0.66 to 0.12 deg on the 7C survey's pairs
+    # the translation direction's median error fell from 0.78 to 0.13 deg on the 7C survey's keyframe pairs
+    # (python -m marvo.eval.frontend_check, docs/odometry.md)
     subpixel_window_px: int = 15
     subpixel_max_shift_px: float = 2.0
     skip_parallax_margin: float = 0.85  # match once the predicted parallax reaches this share of the keyframe bound
@@ -122,6 +124,7 @@ class KeyframeTracker:
         self.skipped = 0
         self.refine = grid is not None and cfg.subpixel_window_px > 0
         self.kf_gray: np.ndarray | None = None
+        self._last_gray: tuple[np.ndarray, np.ndarray] | None = None  # (frame, its CLAHE grey) of the last match
         self.kf_time: float | None = None
         self.kf_id: int | None = None
         self.best_inliers = 0
@@ -136,19 +139,19 @@ class KeyframeTracker:
         elif last_track is not None:
             self.parallax_rate = None
         self.kf_image = image
-        self.kf_gray = contrast_normalise(image) if self.refine and image is not None else None
+        if not self.refine or image is None:
+            self.kf_gray = None
+        elif self._last_gray is not None and self._last_gray[0] is image:
+            self.kf_gray = self._last_gray[1]
+        else:
+            self.kf_gray = contrast_normalise(image)
         self.kf_time = t
         self.kf_id = kf_id
         self.best_inliers = 0
 
-    def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:
-        """Match ``image`` against the keyframe and estimate the relative pose.
-
-        With ``R_prior`` (camera axes, keyframe to frame, from the gyro) the rotation is held at it and
-        only the translation direction is estimated (2-point RANSAC): over a flat seafloor the two-view
-        rotation trades against the direction. Without it the homography or the essential matrix gives
-        the pose, whichever explains the matches better (``select_two_view_model``).
-        """
+    def match(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """(keypoints in the keyframe (N,2), in ``image`` (N,2), confidences (N,), matcher ms): the matches the
+        front end uses, refined to sub-pixel for a detector-free matcher."""
         import time
 
         c = self.cfg
@@ -157,12 +160,28 @@ class KeyframeTracker:
         ms = (time.perf_counter() - t0) * 1e3
         k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
         if self.refine and len(k0):
-            k1, _ = refine_matches_subpixel(self.kf_gray, contrast_normalise(image), k0, k1, c.subpixel_window_px,
-                                            c.subpixel_max_shift_px)
-        conf = np.asarray(m["confidence"], float)
+            gray = contrast_normalise(image)
+            self._last_gray = (image, gray)  # set_keyframe(image) reuses it
+            k1, _ = refine_matches_subpixel(self.kf_gray, gray, k0, k1, c.subpixel_window_px, c.subpixel_max_shift_px)
+        return k0, k1, np.asarray(m["confidence"], float), ms
+
+    def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:
+        """Match ``image`` against the keyframe and estimate the relative pose (``match``, then ``pose``)."""
+        return self.pose(*self.match(image), R_prior=R_prior)
+
+    def pose(self, k0: np.ndarray, k1: np.ndarray, conf: np.ndarray, match_ms: float = 0.0,
+             R_prior: np.ndarray | None = None) -> FrameTrack:
+        """The relative pose of matches k0 (keyframe) -> k1 (frame) and the tracking state.
+
+        With ``R_prior`` (camera axes, keyframe to frame, from the gyro) the rotation is held at it and
+        only the translation direction is estimated (2-point RANSAC): over a flat seafloor the two-view
+        rotation trades against the direction. Without it the homography or the essential matrix gives
+        the pose, whichever explains the matches better (``select_two_view_model``).
+        """
+        c = self.cfg
         n = len(k0)
         if n < c.min_inliers:
-            return FrameTrack(state=LOST, num_matches=n, match_ms=ms)
+            return FrameTrack(state=LOST, num_matches=n, match_ms=match_ms)
         R, t, inl = None, None, None
         rotation_from_prior = False
         model = "none"
@@ -193,7 +212,7 @@ class KeyframeTracker:
             # too little motion for an essential matrix: a pure rotation explains the matches
             R, inl = rotation_from_matches(k0, k1, self.K, c.ransac_px * 2.0)
         if R is None or inl.sum() < c.min_inliers:
-            return FrameTrack(state=LOST, num_matches=n, num_inliers=0 if inl is None else int(inl.sum()), match_ms=ms)
+            return FrameTrack(state=LOST, num_matches=n, num_inliers=0 if inl is None else int(inl.sum()), match_ms=match_ms)
         p0, p1 = k0[inl], k1[inl]
         num = int(inl.sum())
         cov = coverage(p1, self.width, self.height, c.coverage_grid)
@@ -201,7 +220,7 @@ class KeyframeTracker:
         self.best_inliers = max(self.best_inliers, num)
         parallax = rotation_compensated_parallax(p0, p1, R, self.K)
         return FrameTrack(state=state, num_matches=n, num_inliers=num, inlier_confidence=float(conf[inl].sum()),
-                          coverage=cov, parallax_px=parallax, R=R, t=t, kf_points=p0, frame_points=p1, match_ms=ms,
+                          coverage=cov, parallax_px=parallax, R=R, t=t, kf_points=p0, frame_points=p1, match_ms=match_ms,
                           rotation_from_prior=rotation_from_prior, model=model)
 
     def wants_match(self, t: float, last_state: str | None) -> bool:

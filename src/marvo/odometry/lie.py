@@ -7,11 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def skew(v: np.ndarray) -> np.ndarray:
-    """The cross-product matrix [v]x, so that skew(a) @ b == cross(a, b)."""
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+from marvo.geometry.pose import skew
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import gtsam
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
+from marvo.io.progress import progress_bar
 from marvo.io.sequence import Sequence
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation

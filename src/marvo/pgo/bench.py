@@ -13,11 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text, write_markdown_section
 from marvo.io.posegraph import PoseGraph3D, read_pose_graph
+from marvo.io.progress import progress_bar
 from marvo.pgo.generate import with_rotation_noise
 from marvo.pgo.optimize import optimize_3d, optimize_pose_graph_2d
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D, PoseGraph3D, read_pose_graph, write_g2o
+from marvo.io.progress import progress_bar
 from marvo.pgo import solvers
 from marvo.pgo.lift import lift_to_se3, project_to_se2
 

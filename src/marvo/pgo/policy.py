@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.posegraph import PoseGraph2D
+from marvo.io.progress import progress_bar
 from marvo.pgo.env import PoseGraphEnv
 from marvo.pgo.sac import RecurrentSAC
 

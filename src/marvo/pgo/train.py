@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_bytes, atomic_write_text
+from marvo.io.progress import progress_bar
 from marvo.pgo.env import PoseGraphEnv
 from marvo.pgo.replay import Episode, SequenceReplayBuffer
 from marvo.pgo.sac import RecurrentSAC

@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 
 import numpy as np
-from marvo.io.progress import progress_bar
 
 from marvo.io.atomic import atomic_write_text, write_markdown_section
+from marvo.io.progress import progress_bar
 from marvo.sim.camera import CameraRig
 from marvo.sim.dive import body_to_world, single_torch_thread, synth_dive
 from marvo.sim.render import cast_view, render_view, shade_view, through_water

@@ -13,10 +13,10 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
+from marvo.io.progress import progress_bar
 from marvo.sim.camera import CameraRig
 from marvo.sim.imu import ImuNoise, ImuSimulator
 from marvo.sim.pressure import PressureSensor

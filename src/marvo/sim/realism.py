@@ -14,8 +14,8 @@ import sys
 
 import cv2
 import numpy as np
-from marvo.io.progress import progress_bar
 
+from marvo.io.progress import progress_bar
 from marvo.physics.water import JERLOV_TYPES, sample_water, water_group
 from marvo.sim.render import cast_view, shade_view, through_water
 from marvo.sim.scene import Seafloor

@@ -21,10 +21,10 @@ import cv2
 import numpy as np
 import yaml
 from scipy import ndimage
-from marvo.io.progress import progress_bar
 
 from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_imwrite, atomic_save_npz, atomic_write_text
+from marvo.io.progress import progress_bar
 from marvo.physics.camera import depth_to_range
 from marvo.physics.water import JERLOV_TYPES, WaterParams, render_underwater, sample_water
 
