@@ -173,3 +173,58 @@ def test_time_matcher_runs_on_the_threads_it_is_given():
     time_matcher(Probe(), pairs, (32, 24), 2)
     time_matcher(Probe(), pairs, (32, 24), 1, threads=2)
     assert seen == [1, 1, 1, 2, 2] and torch.get_num_threads() == before
+
+
+def test_true_gamma_inverts_in_linear_light():
+    """Gamma from the true fields decodes the sRGB image first: on an image made by Eq. 6 in linear light and
+    then sRGB-encoded, it is mean_c J / I of the linear values (and not of the encoded ones)."""
+    from marvo.eval.bench_matching import true_gamma
+    from marvo.physics.formation import simplified_formation
+    from marvo.physics.sensor import linear_to_srgb
+
+    rng = np.random.default_rng(0)
+    J = rng.uniform(0.2, 0.8, (6, 8, 3)).astype(np.float32)
+    z = rng.uniform(1.0, 3.0, (6, 8)).astype(np.float32)
+    beta = np.array([0.6, 0.3, 0.25], np.float32)
+    B = np.array([0.05, 0.2, 0.25], np.float32)
+    I_lin = simplified_formation(J, z, np.broadcast_to(beta, J.shape).copy(), B)
+    conf = {"gamma_eps": 1e-6, "gamma_min": 0.0, "gamma_max": 1e9}
+    g = true_gamma(linear_to_srgb(I_lin), np.broadcast_to(beta, J.shape).copy(), B, z, conf)
+    np.testing.assert_allclose(g, (J / I_lin).mean(-1), rtol=2e-3)
+    assert not np.allclose(g, (J / linear_to_srgb(I_lin)).mean(-1), rtol=0.05)
+    clamped = true_gamma(linear_to_srgb(I_lin), np.broadcast_to(beta, J.shape).copy(), B, z,
+                         {"gamma_eps": 1e-6, "gamma_min": 0.25, "gamma_max": 1.5})
+    assert clamped.max() <= 1.5 and np.isclose(clamped.max(), 1.5)
+
+
+def test_physics_heads_score_the_fields_against_an_independent_constant(tmp_path):
+    """The constant baseline's beta L1, recomputed here from the cached validation and held-out pairs, and
+    a model's fields scored on the same pairs."""
+    from marvo.eval.bench_matching import cached_pairs, physics_heads, physics_lines, physics_fields
+    from marvo.matching.learned import LearnedMatcher
+    from marvo.matching.para_loftr import PARALoFTR
+    from marvo.matching.presets import build_config
+
+    torch.manual_seed(0)
+    m = LearnedMatcher(PARALoFTR(build_config("tiny", "marvo")))
+    res = physics_heads({"tiny": m, "orb": get_matcher("orb")}, ["sim-turbid"], 2, tmp_path)
+    assert set(res) == {"tiny", "constant"}  # a matcher without PARA has no physics heads
+    e, c = res["tiny"]["sim-turbid"], res["constant"]["sim-turbid"]
+    assert e["pairs"] == c["pairs"] == 2 and e["beta_l1"] > 0 and -1 <= e["beta_corr"] <= 1
+
+    val = list(cached_pairs("sim-turbid", 2, tmp_path, validation=True))
+    by_type: dict[str, list] = {}
+    for p in val:
+        by_type.setdefault(p["water"], []).append(p["beta0"].reshape(-1, 3).mean(0))
+    errs = []
+    for p in cached_pairs("sim-turbid", 2, tmp_path):
+        if p["water"] not in by_type:
+            continue
+        truth = physics_fields(m, p)["truth"]["beta"]
+        errs.append(np.abs(np.mean(by_type[p["water"]], axis=0) - truth).ravel())
+    assert np.isclose(c["beta_l1"], np.concatenate(errs).mean(), rtol=1e-5)
+
+    text = "\n".join(physics_lines(res))
+    assert "| tiny | sim-turbid (2) |" in text and "| constant | sim-turbid (2) |" in text
+    verdict = "met" if e["beta_l1"] <= 0.7 * c["beta_l1"] else "MISSED"
+    assert f"target 30 % lower: {verdict}" in text

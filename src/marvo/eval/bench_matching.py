@@ -233,6 +233,117 @@ def parse_weights(items) -> dict[str, dict]:
     return out
 
 
+#: the physics heads' fields, scored on the feature grid of image0 of each held-out pair
+PHYSICS_FIELDS = ("beta", "B_inf", "z")
+
+
+def _grid(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(H, W[, C]) field -> (h, w[, C]) on the coarse grid (area average, as the losses resize targets)."""
+    return cv2.resize(np.asarray(x, np.float32), (size[1], size[0]), interpolation=cv2.INTER_AREA)
+
+
+def _corr(a: np.ndarray, b: np.ndarray) -> float | None:
+    a, b = np.ravel(a).astype(np.float64), np.ravel(b).astype(np.float64)
+    if len(a) < 3 or a.std() < 1e-12 or b.std() < 1e-12:
+        return None  # a constant has no correlation
+    return float(np.corrcoef(a, b)[0, 1])
+
+
+def true_gamma(image_c: np.ndarray, beta: np.ndarray, b_inf: np.ndarray, z: np.ndarray, para_conf: dict) -> np.ndarray:
+    """Gamma (Eq. 8) from the true fields, in linear light where the fields are defined: the sRGB image
+    ``image_c (h, w, 3)`` decoded, inverted by Eq. 7 with ``beta (h, w, 3)``, ``b_inf (3,)``, ``z (h, w)``,
+    and clamped to PARA's range as PARA clamps its own."""
+    from marvo.physics.formation import gamma_mask, invert_formation
+    from marvo.physics.sensor import srgb_to_linear
+
+    lin = srgb_to_linear(image_c)
+    j_hat = invert_formation(lin, np.asarray(z, np.float32), np.asarray(beta, np.float32), np.asarray(b_inf, np.float32))
+    return np.clip(gamma_mask(lin, j_hat, eps=para_conf["gamma_eps"]), para_conf["gamma_min"], para_conf["gamma_max"])
+
+
+def physics_fields(matcher, pair: dict) -> dict[str, np.ndarray]:
+    """PARA's predicted fields for image0 of ``pair`` ((h, w, C) arrays on the coarse grid), as the matcher
+    runs it (its working size and batch-norm mode), with the truth resized to the same grid."""
+    import torch
+
+    from marvo.matching.learned import _to_tensor
+
+    model = matcher.model
+    t, _, _ = _to_tensor(pair["image0"].astype(np.float32), matcher.size)
+    with torch.no_grad():
+        para = model.encode(t.contiguous(memory_format=torch.channels_last))["para"]
+    pred = {k: para[k][0].permute(1, 2, 0).numpy() for k in ("beta", "B_inf", "z", "gamma", "image_c")}
+    size = pred["beta"].shape[:2]
+    truth = {"beta": _grid(pair["beta0"], size), "B_inf": np.broadcast_to(pair["B_inf"], pred["B_inf"].shape),
+             "z": _grid(pair["range0"], size)[..., None]}
+    truth["gamma"] = true_gamma(pred["image_c"], truth["beta"], truth["B_inf"][0, 0], truth["z"][..., 0], model.para.conf)
+    return {"pred": pred, "truth": truth}
+
+
+def physics_heads(matchers: dict, splits, per_split: int, cache: Path | None) -> dict:
+    """The physics heads of every matcher with PARA against the truth on held-out pairs, beside a
+    per-water-type constant baseline (the mean of each field's target over validation pairs of that
+    water type, never the held-out ones; Gamma of the baseline is Eq. 8 with those constants).
+
+    Per split: L1 and Pearson correlation of beta (1/m), B_inf and z (m) over all grid cells of all pairs,
+    and the correlation of Gamma with Gamma from the true fields, pooled and within each image."""
+    models = {n: m for n, m in matchers.items() if getattr(getattr(m, "model", None), "para", None) is not None}
+    if not models:
+        return {}
+    sim_splits = [s for s in splits if s.startswith("sim-")]
+    # the constants: validation pairs of each group, per water type
+    sums: dict[str, dict[str, list]] = {}
+    for split in sim_splits:
+        for pair in cached_pairs(split, per_split, cache, validation=True):
+            acc = sums.setdefault(str(pair["water"]), {"beta": [], "B_inf": [], "z": []})
+            acc["beta"].append(pair["beta0"].reshape(-1, 3).mean(0))
+            acc["B_inf"].append(pair["B_inf"])
+            acc["z"].append(float(pair["range0"].mean()))
+    constants = {w: {k: np.mean(v, axis=0) for k, v in acc.items()} for w, acc in sums.items()}
+    out: dict[str, dict] = {name: {} for name in [*models, "constant"]}
+    para_conf = next(iter(models.values())).model.para.conf
+    for split in sim_splits:
+        pooled: dict[str, dict[str, list]] = {name: {} for name in out}
+        within: dict[str, list] = {name: [] for name in out}
+        for pair in cached_pairs(split, per_split, cache):
+            for name, m in models.items():
+                f = physics_fields(m, pair)
+                rows = pooled[name]
+                for k in ("beta", "B_inf", "z", "gamma"):
+                    rows.setdefault(k, []).append(f["pred"][k].ravel())
+                    rows.setdefault(k + "_true", []).append(np.asarray(f["truth"][k]).ravel())
+                within[name].append(_corr(f["pred"]["gamma"], f["truth"]["gamma"]))
+            # the constant baseline on the same grid and image (the last model's)
+            c = constants.get(str(pair["water"]))
+            if c is None:
+                continue
+            shape = f["pred"]["beta"].shape
+            const = {"beta": np.broadcast_to(c["beta"], shape), "B_inf": np.broadcast_to(c["B_inf"], shape),
+                     "z": np.full(shape[:2] + (1,), c["z"], np.float32)}
+            const["gamma"] = true_gamma(f["pred"]["image_c"], np.ascontiguousarray(const["beta"], np.float32), c["B_inf"],
+                                        const["z"][..., 0], para_conf)
+            for k in ("beta", "B_inf", "z", "gamma"):
+                pooled["constant"].setdefault(k, []).append(np.asarray(const[k]).ravel())
+                pooled["constant"].setdefault(k + "_true", []).append(np.asarray(f["truth"][k]).ravel())
+            within["constant"].append(_corr(const["gamma"], f["truth"]["gamma"]))
+        for name, rows in pooled.items():
+            if not rows:
+                continue
+            cat = {k: np.concatenate(v) for k, v in rows.items()}
+            entry = {}
+            for k in PHYSICS_FIELDS:
+                entry[f"{k}_l1"] = float(np.mean(np.abs(cat[k] - cat[k + "_true"])))
+                entry[f"{k}_corr"] = _corr(cat[k], cat[k + "_true"])
+            entry["gamma_corr"] = _corr(cat["gamma"], cat["gamma_true"])
+            w = [r for r in within[name] if r is not None]
+            entry["gamma_corr_within"] = float(np.mean(w)) if w else None
+            entry["gamma_spread"] = float(np.std(cat["gamma"]) / max(np.mean(cat["gamma"]), 1e-9))
+            entry["gamma_true_spread"] = float(np.std(cat["gamma_true"]) / max(np.mean(cat["gamma_true"]), 1e-9))
+            entry["pairs"] = len(within[name])
+            out[name][split] = entry
+    return out
+
+
 def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None = None, validation: bool = False,
                   weights: dict[str, dict | str] | None = None, timing: bool = True) -> dict:
     """Every matcher on every split; returns the results dict (the ``--json`` content)."""
@@ -284,6 +395,8 @@ def run_benchmark(quick: bool, matchers=MATCHERS, splits=None, pairs: int | None
                 entry["seconds_shipped_320x240_all_cores"] = time_matcher(m, timing_pairs, (320, 240), reps + 2,
                                                                           native=False, threads=os.cpu_count() or 1)
         results["matchers"][name] = entry
+    # scored on held-out pairs only: a validation run leaves them alone
+    results["physics_heads"] = {} if validation else physics_heads(loaded, splits, per_split, cache)
     if timing:
         results["presets"] = preset_costs(quick)
     return results
@@ -321,6 +434,7 @@ def markdown_section(results: dict, command: str) -> str:
         for name, e in ms.items():
             lines.append(f"| {name} | " + " | ".join(f"{e['splits'][s]['median_err_R']:.1f} / {e['splits'][s]['median_err_t']:.1f}"
                                                        for s in splits) + " |")
+    lines += physics_lines(results.get("physics_heads") or {})
     targets = target_lines(results) if timed and not results.get("validation") else []
     if targets:
         lines += ["", "Targets of issue 3, read off the tables above (ties, e.g. 0.0 vs 0.0, count as not beaten):", ""] + targets
@@ -332,6 +446,42 @@ def markdown_section(results: dict, command: str) -> str:
     for name, why in results.get("missing", {}).items():
         lines += ["", f"Not run: `{name}`: {why}"]
     return "\n".join(lines) + "\n"
+
+
+def physics_lines(heads: dict) -> list[str]:
+    """The physics-heads table and its targets (beta L1 30 % under the constant's, Gamma r >= 0.5)."""
+    if not heads:
+        return []
+
+    def f(v, fmt="{:.2f}"):
+        return "n/a" if v is None else fmt.format(v)
+
+    lines = ["", "Physics heads (PARA's fields for image0 of each held-out pair, on the coarse grid) against the truth, "
+             "beside a per-water-type constant (each field's mean target over validation pairs of that type; its Gamma "
+             "is Eq. 8 with those constants). L1 / Pearson r pooled over all cells; Gamma r pooled / mean within an "
+             "image; Gamma spread = std / mean, predicted vs true (`physics_heads` in marvo.eval.bench_matching):", "",
+             "| fields | split | beta L1 (1/m) / r | B_inf L1 / r | z L1 (m) / r | Gamma r | Gamma spread |",
+             "|---|---|---|---|---|---|---|"]
+    for name, splits in heads.items():
+        for split, e in splits.items():
+            lines.append(f"| {name} | {split} ({e['pairs']}) | {f(e['beta_l1'])} / {f(e['beta_corr'])} | "
+                         f"{f(e['B_inf_l1'], '{:.3f}')} / {f(e['B_inf_corr'])} | {f(e['z_l1'])} / {f(e['z_corr'])} | "
+                         f"{f(e['gamma_corr'])} / {f(e['gamma_corr_within'])} | {f(e['gamma_spread'])} / {f(e['gamma_true_spread'])} |")
+    const = heads.get("constant", {})
+    lines.append("")
+    for name, splits in heads.items():
+        if name == "constant":
+            continue
+        for split, e in splits.items():
+            c = const.get(split)
+            if c is None:
+                continue
+            gain = 1 - e["beta_l1"] / c["beta_l1"] if c["beta_l1"] > 0 else 0.0
+            g = e["gamma_corr"]
+            lines.append(f"- {name} {split}: beta L1 {e['beta_l1']:.2f} vs the constant's {c['beta_l1']:.2f} ({100 * gain:+.0f} %; "
+                         f"target 30 % lower: {'met' if gain >= 0.30 else 'MISSED'}); Gamma r {f(g)} (target >= 0.5: "
+                         f"{'met' if g is not None and g >= 0.5 else 'MISSED'}).")
+    return lines
 
 
 def target_lines(results: dict) -> list[str]:
