@@ -257,7 +257,8 @@ def true_gamma(image_c: np.ndarray, beta: np.ndarray, b_inf: np.ndarray, z: np.n
     from marvo.physics.sensor import srgb_to_linear
 
     lin = srgb_to_linear(image_c)
-    j_hat = invert_formation(lin, np.asarray(z, np.float32), np.asarray(beta, np.float32), np.asarray(b_inf, np.float32))
+    # copies: the fields may be read-only broadcasts, which torch will not wrap
+    j_hat = invert_formation(lin, np.array(z, np.float32), np.array(beta, np.float32), np.array(b_inf, np.float32))
     return np.clip(gamma_mask(lin, j_hat, eps=para_conf["gamma_eps"]), para_conf["gamma_min"], para_conf["gamma_max"])
 
 
@@ -478,7 +479,8 @@ def physics_lines(heads: dict) -> list[str]:
                 continue
             gain = 1 - e["beta_l1"] / c["beta_l1"] if c["beta_l1"] > 0 else 0.0
             g = e["gamma_corr"]
-            lines.append(f"- {name} {split}: beta L1 {e['beta_l1']:.2f} vs the constant's {c['beta_l1']:.2f} ({100 * gain:+.0f} %; "
+            rel = f"{100 * abs(gain):.0f} % {'lower' if gain >= 0 else 'higher'}"
+            lines.append(f"- {name} {split}: beta L1 {e['beta_l1']:.2f} vs the constant's {c['beta_l1']:.2f} ({rel}; "
                          f"target 30 % lower: {'met' if gain >= 0.30 else 'MISSED'}); Gamma r {f(g)} (target >= 0.5: "
                          f"{'met' if g is not None and g >= 0.5 else 'MISSED'}).")
     return lines
