@@ -238,7 +238,8 @@ PHYSICS_FIELDS = ("beta", "B_inf", "z")
 
 
 def _grid(x: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """(H, W[, C]) field -> (h, w[, C]) on the coarse grid (area average, as the losses resize targets)."""
+    """(H, W[, C]) field -> (h, w[, C]) on the coarse grid (area average; the losses' antialiased bilinear
+    resize is close to it)."""
     return cv2.resize(np.asarray(x, np.float32), (size[1], size[0]), interpolation=cv2.INTER_AREA)
 
 
@@ -263,21 +264,18 @@ def true_gamma(image_c: np.ndarray, beta: np.ndarray, b_inf: np.ndarray, z: np.n
 
 
 def physics_fields(matcher, pair: dict) -> dict[str, np.ndarray]:
-    """PARA's predicted fields for image0 of ``pair`` ((h, w, C) arrays on the coarse grid), as the matcher
-    runs it (its working size and batch-norm mode), with the truth resized to the same grid."""
+    """PARA's predicted fields for image0 of ``pair`` ((h, w, C) arrays on the coarse grid), encoded as the
+    matcher encodes its inputs (``LearnedMatcher._encode``: working size, batch-norm mode), with the truth
+    resized to the same grid."""
     import torch
 
-    from marvo.matching.learned import _to_tensor
-
-    model = matcher.model
-    t, _, _ = _to_tensor(pair["image0"].astype(np.float32), matcher.size)
     with torch.no_grad():
-        para = model.encode(t.contiguous(memory_format=torch.channels_last))["para"]
+        para = matcher._encode(pair["image0"].astype(np.float32))[0]["para"]
     pred = {k: para[k][0].permute(1, 2, 0).numpy() for k in ("beta", "B_inf", "z", "gamma", "image_c")}
     size = pred["beta"].shape[:2]
     truth = {"beta": _grid(pair["beta0"], size), "B_inf": np.broadcast_to(pair["B_inf"], pred["B_inf"].shape),
              "z": _grid(pair["range0"], size)[..., None]}
-    truth["gamma"] = true_gamma(pred["image_c"], truth["beta"], truth["B_inf"][0, 0], truth["z"][..., 0], model.para.conf)
+    truth["gamma"] = true_gamma(pred["image_c"], truth["beta"], truth["B_inf"][0, 0], truth["z"][..., 0], matcher.model.para.conf)
     return {"pred": pred, "truth": truth}
 
 
@@ -306,14 +304,17 @@ def physics_heads(matchers: dict, splits, per_split: int, cache: Path | None) ->
     for split in sim_splits:
         pooled: dict[str, dict[str, list]] = {name: {} for name in out}
         within: dict[str, list] = {name: [] for name in out}
+
+        def add(name: str, pred: dict, truth: dict) -> None:
+            for k in (*PHYSICS_FIELDS, "gamma"):
+                pooled[name].setdefault(k, []).append(np.asarray(pred[k]).ravel())
+                pooled[name].setdefault(k + "_true", []).append(np.asarray(truth[k]).ravel())
+            within[name].append(_corr(pred["gamma"], truth["gamma"]))
+
         for pair in cached_pairs(split, per_split, cache):
             for name, m in models.items():
                 f = physics_fields(m, pair)
-                rows = pooled[name]
-                for k in ("beta", "B_inf", "z", "gamma"):
-                    rows.setdefault(k, []).append(f["pred"][k].ravel())
-                    rows.setdefault(k + "_true", []).append(np.asarray(f["truth"][k]).ravel())
-                within[name].append(_corr(f["pred"]["gamma"], f["truth"]["gamma"]))
+                add(name, f["pred"], f["truth"])
             # the constant baseline on the same grid and image (the last model's)
             c = constants.get(str(pair["water"]))
             if c is None:
@@ -321,12 +322,8 @@ def physics_heads(matchers: dict, splits, per_split: int, cache: Path | None) ->
             shape = f["pred"]["beta"].shape
             const = {"beta": np.broadcast_to(c["beta"], shape), "B_inf": np.broadcast_to(c["B_inf"], shape),
                      "z": np.full(shape[:2] + (1,), c["z"], np.float32)}
-            const["gamma"] = true_gamma(f["pred"]["image_c"], np.ascontiguousarray(const["beta"], np.float32), c["B_inf"],
-                                        const["z"][..., 0], para_conf)
-            for k in ("beta", "B_inf", "z", "gamma"):
-                pooled["constant"].setdefault(k, []).append(np.asarray(const[k]).ravel())
-                pooled["constant"].setdefault(k + "_true", []).append(np.asarray(f["truth"][k]).ravel())
-            within["constant"].append(_corr(const["gamma"], f["truth"]["gamma"]))
+            const["gamma"] = true_gamma(f["pred"]["image_c"], const["beta"], c["B_inf"], const["z"][..., 0], para_conf)
+            add("constant", const, f["truth"])
         for name, rows in pooled.items():
             if not rows:
                 continue
