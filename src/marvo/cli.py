@@ -146,6 +146,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-pressure", action="store_true", help="leave the pressure-depth prior out")
     s.add_argument("--no-pgo", action="store_true", help="no loop closures and no pose-graph optimisation")
     s.add_argument("--viz", action="store_true", help="also draw the trajectory and matches to PNG")
+    s.add_argument("--calibration", action="append", metavar="FILE",
+                   help="camera or IMU calibration replacing the sequence's own: a Kalibr camchain or imu YAML, "
+                        "or a EuRoC sensor.yaml (repeat for both; docs/formats.md)")
+    s.add_argument("--time-offset", type=float, default=None, metavar="S",
+                   help="camera-IMU time offset in seconds, Kalibr's timeshift_cam_imu (t_imu = t_cam + S); "
+                        "default: the calibration's, else 0")
     _handler(s, "marvo.odometry.pipeline:run_command")
 
     # eval

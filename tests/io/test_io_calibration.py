@@ -64,7 +64,10 @@ def test_imu_and_pressure_yaml_round_trip(tmp_path):
     (lambda s: s.replace("0.0, 1.0, 0.0, 0.2", "0.0, 2.0, 0.0, 0.2"), "not a rigid transform"),
     (lambda s: s.replace("  data: [1.0, 0.0,", "  data: [0.0,"), "16 numbers"),
     (lambda s: s.replace("rate_hz: 20", "rate_hz: fast"), "not a number"),
-    (lambda s: s.replace("[-0.28340811, 0.07395907, ", "["), "OpenCV takes 4, 5 or 8"),
+    (lambda s: s.replace("[-0.28340811, 0.07395907, ", "["), "has 2 numbers; the radial-tangential model takes 4 or 5"),
+    (lambda s: s + "distortion_model: kannala-brandt-8\n", "'distortion_model' 'kannala-brandt-8' is not supported"),
+    (lambda s: s + "distortion_model: equidistant\ndistortion_coefficients: [0.1, 0.0]\n", "equidistant model takes 4"),
+    (lambda s: s + "timeshift_cam_imu: 35.0\n", "is it in ms or ns"),
     (lambda s: s + "  bad: [unclosed\n", "not valid YAML"),
 ])
 def test_bad_camera_yaml_gets_a_one_line_error(tmp_path, edit, message):
@@ -100,3 +103,72 @@ def test_intrinsics_no_camera_has_are_refused(tmp_path, intrinsics, message):
     with pytest.raises(MarvoError, match=message) as err:
         read_camera_yaml(p)
     assert str(p) in str(err.value) and "\n" not in str(err.value)
+
+
+KALIBR_CAMCHAIN = """cam0:
+  T_cam_imu:
+  - [0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975]
+  - [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768]
+  - [-0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949]
+  - [0.0, 0.0, 0.0, 1.0]
+  cam_overlaps: []
+  camera_model: pinhole
+  distortion_coeffs: [0.0034823894022493434, 0.0007150348452162257, -0.0020532361418706202, 0.00020293673591811182]
+  distortion_model: equidistant
+  intrinsics: [190.97847715128717, 190.9733070521226, 254.93170605935475, 256.8974428996504]
+  resolution: [512, 512]
+  rostopic: /cam0/image_raw
+  timeshift_cam_imu: -0.0012
+"""
+KALIBR_IMU = """imu0:
+  T_i_b:
+  - [1.0, 0.0, 0.0, 0.0]
+  - [0.0, 1.0, 0.0, 0.0]
+  - [0.0, 0.0, 1.0, 0.0]
+  - [0.0, 0.0, 0.0, 1.0]
+  accelerometer_noise_density: 0.0028
+  accelerometer_random_walk: 0.00086
+  gyroscope_noise_density: 0.00016
+  gyroscope_random_walk: 2.2e-05
+  model: calibrated
+  rostopic: /imu0
+  time_offset: 0.0
+  update_rate: 200.0
+"""
+
+
+def test_kalibr_camchain_and_imu_files_read_as_calibrations(tmp_path):
+    """Kalibr's own layout (TUM-VI's camchain: a fisheye with T_cam_imu and a time shift)."""
+    from marvo.io.calibration import read_calibration
+
+    (tmp_path / "camchain.yaml").write_text(KALIBR_CAMCHAIN)
+    (tmp_path / "imu.yaml").write_text(KALIBR_IMU)
+    cam, imu = read_calibration(tmp_path / "camchain.yaml")
+    assert imu is None and cam.distortion_model == "equidistant" and cam.resolution == (512, 512)
+    assert cam.fx == pytest.approx(190.97847715128717) and cam.cy == pytest.approx(256.8974428996504)
+    assert cam.time_offset_s == pytest.approx(-0.0012)
+    import yaml
+
+    T_ci = np.array(yaml.safe_load(KALIBR_CAMCHAIN)["cam0"]["T_cam_imu"], float)
+    # T_BS maps camera points into the body (IMU) frame: the inverse of Kalibr's IMU-to-camera transform
+    assert np.allclose(cam.T_BS @ T_ci, np.eye(4), atol=1e-9)
+    cam2, imu = read_calibration(tmp_path / "imu.yaml")
+    assert cam2 is None and imu["rate_hz"] == 200.0 and imu["gyroscope_noise_density"] == 0.00016
+    assert np.array_equal(imu["T_BS"], np.eye(4))
+
+
+@pytest.mark.parametrize("text, message", [
+    (KALIBR_CAMCHAIN.replace("camera_model: pinhole", "camera_model: omni"), "only pinhole projection"),
+    (KALIBR_CAMCHAIN.replace("cam0:", "camA:"), "not a calibration file"),
+    (KALIBR_CAMCHAIN.replace("timeshift_cam_imu: -0.0012", "timeshift_cam_imu: -1200"), "in ms or ns"),
+    (KALIBR_CAMCHAIN.replace("- [0.0, 0.0, 0.0, 1.0]", "- [0.0, 0.0, 0.0, 2.0]"), "'T_cam_imu' is not a rigid"),
+    (KALIBR_IMU.replace("  gyroscope_noise_density: 0.00016\n", ""), "missing 'gyroscope_noise_density'"),
+])
+def test_bad_kalibr_files_get_a_one_line_error_naming_the_file(tmp_path, text, message):
+    from marvo.io.calibration import read_calibration
+
+    path = tmp_path / "kalibr.yaml"
+    path.write_text(text)
+    with pytest.raises(MarvoError, match=message) as err:
+        read_calibration(path)
+    assert "kalibr.yaml" in str(err.value) and "\n" not in str(err.value)

@@ -58,10 +58,31 @@ def render(texture: np.ndarray, T_wc: gtsam.Pose3, K: np.ndarray, size: tuple[in
     return cv2.warpPerspective(texture, H, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
 
 
+def render_distorted(texture: np.ndarray, T_wc: gtsam.Pose3, K: np.ndarray, size: tuple[int, int], lens) -> np.ndarray:
+    """``render`` through a lens: each raw pixel shows the floor point its undistorted ray hits."""
+    R, c = T_wc.rotation().matrix(), np.asarray(T_wc.translation())
+    A = np.diag([1.0, 1.0, FLOOR_Z])
+    M = np.array([[1 / TEX_PX_PER_M, 0, TEX_ORIGIN[0]], [0, 1 / TEX_PX_PER_M, TEX_ORIGIN[1]], [0, 0, 1.0]])
+    H = K @ R.T @ (A - np.outer(c, [0.0, 0.0, 1.0])) @ M
+    u, v = np.meshgrid(np.arange(size[0], dtype=float), np.arange(size[1], dtype=float))
+    pin = lens.undistort(np.c_[u.ravel(), v.ravel()])
+    tex = np.c_[pin, np.ones(len(pin))] @ np.linalg.inv(H).T
+    tex = (tex[:, :2] / tex[:, 2:3]).astype(np.float32)
+    return cv2.remap(texture, tex[:, 0].reshape(size[1], size[0]), tex[:, 1].reshape(size[1], size[0]),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
 def write_dive(root: Path, seconds: float = 6.0, rate: float = 10.0, size=(160, 120), seed: int = 0,
                blackout: tuple[float, float] | None = None, truncate_frame: int | None = None,
                imu_gap: tuple[float, float] | None = None, pressure_spikes: int = 0,
-               with_imu: bool = True, with_pressure: bool = True, noise: bool = True, with_depth: bool = False) -> Path:
+               with_imu: bool = True, with_pressure: bool = True, noise: bool = True, with_depth: bool = False,
+               distortion: tuple[str, list[float]] | None = None, calibrated_distortion: bool = True,
+               camera_clock_lag_s: float = 0.0, calibrated_lag: bool = True) -> Path:
+    """``distortion`` (model, coefficients) renders through that lens, and ``calibrated_distortion`` says
+    whether cam0/sensor.yaml holds it. ``camera_clock_lag_s`` stamps each frame that much early on the
+    camera's clock (Kalibr's timeshift_cam_imu), written to sensor.yaml when ``calibrated_lag``."""
+    from marvo.geometry.distortion import LensDistortion
+
     rng = np.random.default_rng(seed)
     tex = seafloor_texture(seed)
     w, h = size
@@ -69,16 +90,20 @@ def write_dive(root: Path, seconds: float = 6.0, rate: float = 10.0, size=(160, 
     T_bs = gtsam.Pose3(syn.T_BS_DOWN)
     frame_t = np.arange(0.0, seconds, 1.0 / rate)
     t_offset_ns = 1_000_000_000
+    lens = LensDistortion(K, distortion[1], distortion[0]) if distortion is not None else None
     with SequenceWriter(root) as wr:
-        wr.write_camera_yaml(K, [0, 0, 0, 0], size, rate, syn.T_BS_DOWN)
+        model, coefficients = distortion if distortion is not None and calibrated_distortion else ("radtan", [0, 0, 0, 0])
+        wr.write_camera_yaml(K, coefficients, size, rate, syn.T_BS_DOWN, distortion_model=model,
+                             time_offset_s=camera_clock_lag_s if calibrated_lag else 0.0)
         for i, t in enumerate(frame_t):
-            img = render(tex, syn.body_pose(t).compose(T_bs), K, size)
+            pose = syn.body_pose(t).compose(T_bs)
+            img = render(tex, pose, K, size) if lens is None else render_distorted(tex, pose, K, size, lens)
             if noise:
                 img = np.clip(img + rng.normal(0, 2.0, img.shape), 0, 255).astype(np.uint8)
             if blackout is not None and blackout[0] <= t < blackout[1]:
                 img = np.zeros_like(img)
             depth = floor_depth(syn.body_pose(t).compose(T_bs), K, size) if with_depth else None
-            wr.add_frame(t_offset_ns + int(round(t * 1e9)), img, depth_m=depth)
+            wr.add_frame(t_offset_ns + int(round((t - camera_clock_lag_s) * 1e9)), img, depth_m=depth)
         if with_imu:
             imu = syn.imu_samples(0.0, seconds + 0.5)
             if noise:

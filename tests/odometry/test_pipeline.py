@@ -178,3 +178,94 @@ def test_learned_weights_that_do_not_load_stop_the_run_before_any_frame(tmp_path
     assert rc == 2 and len(err.splitlines()) == 1
     assert str(broken) in err and "--matcher orb" in err
     assert not (tmp_path / "out").exists()
+
+
+def _floor_homography(T_wc, K):
+    """Texture -> pinhole image homography of the planar dive's floor (planar_dive.render's)."""
+    from odometry.planar_dive import FLOOR_Z, TEX_ORIGIN, TEX_PX_PER_M
+
+    R, c = T_wc.rotation().matrix(), np.asarray(T_wc.translation())
+    M = np.array([[1 / TEX_PX_PER_M, 0, TEX_ORIGIN[0]], [0, 1 / TEX_PX_PER_M, TEX_ORIGIN[1]], [0, 0, 1.0]])
+    return K @ R.T @ (np.diag([1.0, 1.0, FLOOR_Z]) - np.outer(c, [0.0, 0.0, 1.0])) @ M
+
+
+@pytest.mark.parametrize("model, coefficients", [("radtan", [-0.35, 0.1, 1e-3, -5e-4]), ("equidistant", [0, 0, 0, 0])])
+def test_the_front_ends_matches_are_undistorted_before_geometry(model, coefficients):
+    """Raw frames through a lens: with the lens, the matches follow the true pinhole homography of the floor to
+    ORB's own noise; ignoring it leaves them about twice as far off (measured: 0.72 / 0.74 px against 1.37 / 1.40)."""
+    import gtsam
+
+    import odometry.synthetic as syn
+    from marvo.geometry.distortion import LensDistortion
+    from marvo.matching import get_matcher
+    from marvo.odometry.frontend import KeyframeTracker
+    from marvo.odometry.preprocess import preprocessor_for
+    from odometry.planar_dive import render_distorted, seafloor_texture
+
+    w, h = 160, 120
+    K = np.array([[0.75 * w, 0, w / 2], [0, 0.75 * w, h / 2], [0, 0, 1.0]])
+    lens, tex, orb = LensDistortion(K, coefficients, model), seafloor_texture(0), get_matcher("orb")
+    prep = preprocessor_for(orb)
+    P0, P1 = (syn.body_pose(t).compose(gtsam.Pose3(syn.T_BS_DOWN)) for t in (3.0, 4.0))
+    H = _floor_homography(P1, K) @ np.linalg.inv(_floor_homography(P0, K))
+    residual = {}
+    for name, used in (("lens", lens), ("ignored", None)):
+        tracker = KeyframeTracker(orb, K, w, h, lens=used)
+        tracker.set_keyframe(prep(render_distorted(tex, P0, K, (w, h), lens)), 3.0, 0)
+        k0, k1, _, _ = tracker.match(prep(render_distorted(tex, P1, K, (w, h), lens)))
+        q = np.c_[k0, np.ones(len(k0))] @ H.T
+        residual[name] = float(np.median(np.linalg.norm(q[:, :2] / q[:, 2:] - k1, axis=1)))
+    assert len(k0) > 80
+    assert residual["lens"] < 0.9 and residual["ignored"] > 1.5 * residual["lens"], residual
+
+
+def test_a_distorted_dive_tracks_as_well_as_the_pinhole_one(tmp_path, clean_run):
+    """The 7 s dive rendered through a strong radial-tangential lens and run with that calibration: SE(3) ATE no
+    worse than the pinhole rendering's by more than 10 % (measured 0.059 m against 0.085 m)."""
+    lens = ("radtan", [-0.35, 0.1, 1e-3, -5e-4])
+    seq = write_dive(tmp_path / "seq", seconds=7.0, distortion=lens)
+    summary = run_sequence(seq, tmp_path / "out", matcher="orb", progress=False)
+    clean = json.loads((clean_run[1] / "metrics.json").read_text())
+    assert summary["camera"]["distortion_model"] == "radtan"
+    assert summary["camera"]["distortion"] == pytest.approx(lens[1])
+    assert summary["metrics"]["ate_se3_m"] <= 1.1 * clean["ate_se3_m"], (summary["metrics"], clean)
+
+
+def test_a_kalibr_camchain_with_a_time_offset_puts_a_lagging_camera_back_on_the_imu_clock(tmp_path, clean_run):
+    """The dive's frames stamped 80 ms early on the camera's clock: run with a Kalibr camchain that holds the
+    shift, the trajectory is the clean dive's, stamped on the IMU's clock; run without it, it is not."""
+    import gtsam  # noqa: F401  (the planar dive's poses)
+    import yaml
+
+    import odometry.synthetic as syn
+
+    lag = 0.08
+    seq = write_dive(tmp_path / "seq", seconds=7.0, camera_clock_lag_s=lag, calibrated_lag=False)
+    w, h = 160, 120
+    camchain = {"cam0": {"camera_model": "pinhole", "intrinsics": [0.75 * w, 0.75 * w, w / 2, h / 2],
+                         "distortion_model": "radtan", "distortion_coeffs": [0.0, 0.0, 0.0, 0.0],
+                         "resolution": [w, h], "T_cam_imu": np.linalg.inv(syn.T_BS_DOWN).tolist(),
+                         "timeshift_cam_imu": lag}}
+    (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(camchain))
+    assert main(["run", str(seq), "--out", str(tmp_path / "kalibr"), "--matcher", "orb",
+                 "--calibration", str(tmp_path / "camchain.yaml")]) == 0
+    t_clean, xyz_clean, _ = read_tum(clean_run[1] / "trajectory.tum")
+    t, xyz, _ = read_tum(tmp_path / "kalibr" / "trajectory.tum")
+    assert np.allclose(t, t_clean, atol=2e-9) and np.abs(xyz - xyz_clean).max() < 1e-3
+    assert json.loads((tmp_path / "kalibr" / "summary.json").read_text())["camera"]["time_offset_s"] == pytest.approx(lag)
+    summary = run_sequence(seq, tmp_path / "plain", matcher="orb", progress=False)
+    t_plain, xyz_plain, _ = read_tum(tmp_path / "plain" / "trajectory.tum")
+    assert np.allclose(t_plain, t_clean - lag, atol=2e-9) and summary["camera"]["time_offset_s"] == 0.0
+    assert summary["metrics"]["ate_se3_m"] != pytest.approx(json.loads((clean_run[1] / "metrics.json").read_text())["ate_se3_m"], rel=1e-3)
+
+
+def test_a_calibration_for_another_resolution_or_an_offset_in_ms_is_refused(tmp_path, capsys):
+    import yaml
+
+    seq = write_dive(tmp_path / "seq", seconds=0.3)
+    (tmp_path / "cam.yaml").write_text(yaml.safe_dump({"intrinsics": [240.0, 240.0, 160.0, 120.0], "resolution": [320, 240]}))
+    assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--matcher", "orb", "--calibration", str(tmp_path / "cam.yaml")]) != 0
+    err = capsys.readouterr().err
+    assert "cam.yaml: a 320x240 calibration" in err and "Traceback" not in err
+    assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--matcher", "orb", "--time-offset", "80"]) != 0
+    assert "is it in ms?" in capsys.readouterr().err

@@ -21,14 +21,29 @@ PRESSURE_KEYS = ("atmospheric_pressure_pa", "water_density_kg_m3", "gravity_m_s2
 STANDARD_ATMOSPHERE_PA = 101325.0
 SEAWATER_DENSITY_KG_M3 = 1025.0
 STANDARD_GRAVITY_M_S2 = 9.80665
+#: every lens model name a calibration file may give (EuRoC, Kalibr, ROS CameraInfo), and the model it means
+DISTORTION_MODELS = {
+    "none": "none", "pinhole": "none",
+    "radial-tangential": "radtan", "radtan": "radtan", "plumb_bob": "radtan", "rational_polynomial": "radtan",
+    "pinhole-radtan": "radtan",
+    "equidistant": "equidistant", "equi": "equidistant", "fisheye": "equidistant", "kannala-brandt": "equidistant",
+    "pinhole-equi": "equidistant",
+}
+#: coefficient counts per model: radial-tangential in OpenCV's order, equidistant k1..k4
+DISTORTION_COUNTS = {"none": (0,), "radtan": (0, 4, 5, 8, 12, 14), "equidistant": (4,)}
+#: s: a camera-IMU time offset larger than this is a unit mistake, not a clock offset
+MAX_TIME_OFFSET_S = 5.0
 
 
 @dataclass
 class CameraCalibration:
-    """A pinhole camera: intrinsics, OpenCV distortion, image size, frame rate and its pose in the body.
+    """A camera: intrinsics, lens distortion, image size, frame rate, its pose in the body and its clock.
 
-    ``K (3, 3)``; ``distortion (k,)`` in OpenCV order (k1, k2, p1, p2[, k3]); ``resolution (w, h)``;
-    ``T_BS (4, 4)`` camera-to-body. The camera frame is OpenCV's: x right, y down, z forward.
+    ``K (3, 3)``; ``distortion (k,)`` in OpenCV order for ``distortion_model`` ``radtan`` (k1, k2, p1, p2[, k3...])
+    or ``equidistant`` (k1, k2, k3, k4), or ``none`` (files may name them as ``DISTORTION_MODELS`` lists);
+    ``resolution (w, h)``; ``T_BS (4, 4)`` camera-to-body. The camera frame is OpenCV's: x right, y down,
+    z forward. ``time_offset_s`` is Kalibr's ``timeshift_cam_imu``: a frame stamped t was taken at
+    t + time_offset_s on the IMU's clock.
     """
 
     K: np.ndarray
@@ -36,7 +51,8 @@ class CameraCalibration:
     resolution: tuple[int, int]
     rate_hz: float
     T_BS: np.ndarray = field(default_factory=lambda: np.eye(4))
-    distortion_model: str = "radial-tangential"
+    distortion_model: str = "radtan"
+    time_offset_s: float = 0.0
 
     @property
     def fx(self) -> float:
@@ -112,6 +128,23 @@ def _check_intrinsics(fx: float, fy: float, cx: float, cy: float, w: int, h: int
                              "write the focal length in pixels of this resolution")
 
 
+def distortion_model_name(name, coefficients: np.ndarray, path: Path) -> str:
+    """The canonical model (``radtan``, ``equidistant``, ``none``) of a file's ``distortion_model``, checked
+    against its coefficient count; a one-line error naming ``path`` otherwise."""
+    model = DISTORTION_MODELS.get(str(name).strip().lower())
+    if model is None:
+        raise MarvoError(f"{path}: 'distortion_model' {name!r} is not supported; use one of "
+                         f"{', '.join(sorted(DISTORTION_MODELS))} (or undistort the images first)")
+    if model == "none" and np.any(coefficients):
+        raise MarvoError(f"{path}: 'distortion_model' {name!r} with non-zero 'distortion_coefficients'; name the "
+                         "lens model (radtan or equidistant)")
+    if model != "none" and coefficients.size not in DISTORTION_COUNTS[model]:
+        counts = " or ".join(str(c) for c in DISTORTION_COUNTS[model] if c)
+        raise MarvoError(f"{path}: 'distortion_coefficients' has {coefficients.size} numbers; the {name} model "
+                         f"takes {counts or 'none'}")
+    return model
+
+
 def camera_from_dict(data: dict, path: Path) -> CameraCalibration:
     """Validate a cam0 sensor.yaml already read into ``data``."""
     if "intrinsics" not in data:
@@ -134,12 +167,21 @@ def camera_from_dict(data: dict, path: Path) -> CameraCalibration:
         dist = np.asarray([] if coefficients is None else coefficients, dtype=np.float64).ravel()
     except (TypeError, ValueError):
         raise MarvoError(f"{path}: 'distortion_coefficients' must be a list of numbers (k1, k2, p1, p2[, k3])")
-    if dist.size not in (0, 4, 5, 8):
-        raise MarvoError(f"{path}: 'distortion_coefficients' has {dist.size} numbers; OpenCV takes 4, 5 or 8")
+    model = distortion_model_name(data.get("distortion_model", "radial-tangential"), dist, path)
+    if not np.all(np.isfinite(dist)):
+        raise MarvoError(f"{path}: 'distortion_coefficients' {dist.tolist()} are not all finite numbers")
     rate = _positive_number(data, "rate_hz", path) if "rate_hz" in data else 0.0
+    shift = data.get("timeshift_cam_imu", 0.0)
+    try:
+        shift = float(shift)
+    except (TypeError, ValueError):
+        raise MarvoError(f"{path}: 'timeshift_cam_imu' is {shift!r}; write the camera-to-IMU time offset in seconds")
+    if not np.isfinite(shift) or abs(shift) > MAX_TIME_OFFSET_S:
+        raise MarvoError(f"{path}: 'timeshift_cam_imu' {shift:g} s: a camera-IMU offset is seconds at most "
+                         f"(|offset| <= {MAX_TIME_OFFSET_S:g} s); is it in ms or ns?")
     return CameraCalibration(K=intrinsics_to_K(fx, fy, cx, cy), distortion=dist, resolution=(w, h),
-                             rate_hz=rate, T_BS=_transform_entry(data, path),
-                             distortion_model=str(data.get("distortion_model", "radial-tangential")))
+                             rate_hz=rate, T_BS=_transform_entry(data, path), distortion_model=model,
+                             time_offset_s=shift)
 
 
 def read_camera_yaml(path: str | os.PathLike) -> CameraCalibration:
@@ -149,8 +191,8 @@ def read_camera_yaml(path: str | os.PathLike) -> CameraCalibration:
 
 
 def write_camera_yaml(path: str | os.PathLike, K: np.ndarray, distortion, resolution, rate_hz: float,
-                      T_BS: np.ndarray) -> None:
-    """Write a cam0/sensor.yaml in EuRoC's keys."""
+                      T_BS: np.ndarray, distortion_model: str = "radial-tangential", time_offset_s: float = 0.0) -> None:
+    """Write a cam0/sensor.yaml in EuRoC's keys (``timeshift_cam_imu`` only when the offset is not zero)."""
     K = np.asarray(K, dtype=np.float64)
     entries = {
         "sensor_type": "camera",
@@ -159,10 +201,12 @@ def write_camera_yaml(path: str | os.PathLike, K: np.ndarray, distortion, resolu
         "resolution": [int(resolution[0]), int(resolution[1])],
         "camera_model": "pinhole",
         "intrinsics": [K[0, 0], K[1, 1], K[0, 2], K[1, 2]],
-        "distortion_model": "radial-tangential",
+        "distortion_model": distortion_model,
         "distortion_coefficients": np.asarray(distortion if distortion is not None else [0, 0, 0, 0],
                                               dtype=np.float64).ravel(),
     }
+    if time_offset_s:
+        entries["timeshift_cam_imu"] = float(time_offset_s)
     # Validate what we are about to write with the reader's own rules, so a bad call fails here.
     camera_from_dict({**entries, "T_BS": {"data": entries["T_BS"].ravel().tolist()}}, Path(path))
     write_euroc_yaml(path, entries, comment="camera: intrinsics [fx, fy, cx, cy] px, T_BS camera-to-body")
@@ -218,3 +262,64 @@ def write_pressure_yaml(path: str | os.PathLike, params: dict[str, Any]) -> None
     """Write pressure0/sensor.yaml from a dict holding ``PRESSURE_KEYS`` (and optionally ``T_BS``)."""
     _write_params_yaml(Path(path), params, PRESSURE_KEYS, "pressure",
                        "absolute pressure sensor: depth = (p - atmospheric_pressure_pa) / (rho g)")
+
+
+def _kalibr_block(path: Path, data: dict, name: str, kind: str) -> dict:
+    block = data.get(name)
+    if not isinstance(block, dict):
+        found = ", ".join(k for k in data if isinstance(data[k], dict)) or "none"
+        raise MarvoError(f"{path}: no '{name}' block in this Kalibr {kind} file (blocks: {found}); name the right one")
+    return block
+
+
+def read_kalibr_camchain(path: str | os.PathLike, camera: str = "cam0") -> CameraCalibration:
+    """One camera of a Kalibr ``camchain.yaml`` (or ``camchain-imucam.yaml``): ``intrinsics [fu, fv, pu, pv]``,
+    ``distortion_model`` radtan|equidistant, ``distortion_coeffs``, ``resolution``, ``T_cam_imu`` (IMU to
+    camera, so ``T_BS`` is its inverse: the body frame is the IMU's) and ``timeshift_cam_imu`` (s)."""
+    path = Path(path)
+    block = _kalibr_block(path, read_yaml(path), camera, "camchain")
+    if str(block.get("camera_model", "pinhole")).lower() != "pinhole":
+        raise MarvoError(f"{path}: {camera} camera_model {block['camera_model']!r}: only pinhole projection is "
+                         "supported (with radtan or equidistant distortion); recalibrate as pinhole-radtan or pinhole-equi")
+    entries = {"intrinsics": block.get("intrinsics"), "resolution": block.get("resolution"),
+               "distortion_model": block.get("distortion_model", "none"),
+               "distortion_coefficients": block.get("distortion_coeffs"),
+               "timeshift_cam_imu": block.get("timeshift_cam_imu", 0.0)}
+    if entries["intrinsics"] is None:
+        raise MarvoError(f"{path}: {camera} has no 'intrinsics'; a Kalibr camchain writes [fu, fv, pu, pv]")
+    cam = camera_from_dict(entries, path)
+    if "T_cam_imu" in block:
+        T_ci = check_transform(matrix_from_yaml(block["T_cam_imu"], 4, 4, path, "T_cam_imu"), path, "T_cam_imu")
+        cam.T_BS = np.linalg.inv(T_ci)
+    return cam
+
+
+def read_kalibr_imu(path: str | os.PathLike, imu: str = "imu0") -> dict[str, Any]:
+    """One IMU of a Kalibr ``imu.yaml`` as the IMU parameters ``read_imu_yaml`` gives (``update_rate`` is
+    ``rate_hz``; ``T_i_b``, body to IMU, is inverted to ``T_BS``)."""
+    path = Path(path)
+    block = dict(_kalibr_block(path, read_yaml(path), imu, "IMU"))
+    if "update_rate" in block:
+        block.setdefault("rate_hz", block["update_rate"])
+    params: dict[str, Any] = {key: _positive_number(block, key, path) for key in IMU_KEYS}
+    T_ib = check_transform(matrix_from_yaml(block["T_i_b"], 4, 4, path, "T_i_b"), path, "T_i_b") \
+        if "T_i_b" in block else np.eye(4)
+    params["T_BS"] = np.linalg.inv(T_ib)
+    return params
+
+
+def read_calibration(path: str | os.PathLike) -> tuple[CameraCalibration | None, dict[str, Any] | None]:
+    """(camera, IMU parameters) from a calibration file, each None where the file has none: a Kalibr
+    camchain (``cam0:`` block), a Kalibr IMU file (``imu0:`` block), or a EuRoC cam0/imu0 ``sensor.yaml``."""
+    path = Path(path)
+    data = read_yaml(path)
+    if isinstance(data.get("cam0"), dict):
+        return read_kalibr_camchain(path), None
+    if isinstance(data.get("imu0"), dict):
+        return None, read_kalibr_imu(path)
+    if "intrinsics" in data:
+        return camera_from_dict(data, path), None
+    if "gyroscope_noise_density" in data:
+        return None, read_imu_yaml(path)
+    raise MarvoError(f"{path}: not a calibration file: no cam0/imu0 block (Kalibr) and no 'intrinsics' or "
+                     "'gyroscope_noise_density' (EuRoC sensor.yaml); see docs/formats.md")

@@ -15,7 +15,8 @@ import numpy as np
 
 from marvo.errors import MarvoError
 from marvo.io.calibration import (SEAWATER_DENSITY_KG_M3, STANDARD_ATMOSPHERE_PA, STANDARD_GRAVITY_M_S2,
-                                  CameraCalibration, intrinsics_to_K, read_camera_yaml, read_imu_yaml)
+                                  CameraCalibration, distortion_model_name, intrinsics_to_K, read_camera_yaml,
+                                  read_imu_yaml)
 from marvo.io.frames import Frame, FrameSource
 from marvo.io.images import check_size, convert_image
 from marvo.io.ros_messages import camera_info_intrinsics, decode_depth_image, decode_image, stamp_ns
@@ -175,7 +176,9 @@ def _camera(path: Path, reader, frames: BagFrameSource, intrinsics, camera_yaml,
     if info_resolution != resolution:
         raise MarvoError(f"{path}:{info_topic}: CameraInfo is {info_resolution[0]}x{info_resolution[1]}, images "
                          f"are {resolution[0]}x{resolution[1]}; pass the matching camera_info_topic")
-    return CameraCalibration(K, dist, resolution, rate)
+    model = distortion_model_name(getattr(msg, "distortion_model", "") or ("plumb_bob" if dist.size else "none"),
+                                  dist, Path(f"{path}:{info_topic}"))
+    return CameraCalibration(K, dist, resolution, rate, distortion_model=model)
 
 
 def _pressure(path: Path, reader, pressure_topic, depth_topic, water_density, atmospheric_pressure):

@@ -42,9 +42,11 @@ class SequenceWriter:
         self.frames_written = 0
 
     # camera ------------------------------------------------------------------------------------------
-    def write_camera_yaml(self, K, distortion, resolution, rate_hz: float, T_BS) -> None:
+    def write_camera_yaml(self, K, distortion, resolution, rate_hz: float, T_BS, distortion_model: str = "radial-tangential",
+                          time_offset_s: float = 0.0) -> None:
         """cam0/sensor.yaml; ``T_BS`` is camera-to-body. Later frames must have this ``resolution (w, h)``."""
-        write_camera_yaml(self.mav0 / "cam0" / "sensor.yaml", K, distortion, resolution, rate_hz, T_BS)
+        write_camera_yaml(self.mav0 / "cam0" / "sensor.yaml", K, distortion, resolution, rate_hz, T_BS,
+                          distortion_model, time_offset_s)
         self._resolution = (int(resolution[0]), int(resolution[1]))
 
     def _frame_list(self, sensor: str) -> IO[str]:

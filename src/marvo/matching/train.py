@@ -25,6 +25,7 @@ SCHEDULES = {
     "tiny": {"steps": 300, "batch_size": 2, "checkpoint_every": 50},
     "small": {"steps": 20000, "batch_size": 1, "checkpoint_every": 50},
     "full": {"steps": 200000, "batch_size": 4, "checkpoint_every": 1000},
+    "xfeat": {"steps": 20000, "batch_size": 1, "checkpoint_every": 50},
 }
 #: Pair streams with these seeds feed training; the benchmark draws from seeds at and above this.
 HELD_OUT_SEED = 1_000_000

@@ -29,10 +29,12 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     "warmup_steps": 200,
     "occlusion_rel_tol": 0.05,
     # fine-tuning stage: backbone layers kept frozen ("CNN partly frozen", Sec. 4.5)
-    "frozen_in_finetune": ["backbone.conv1", "backbone.bn1", "backbone.layer1", "backbone.layer2",
-                           # the xfeat preset: XFeat's layers down to 1/8
-                           "backbone.xfeat.skip1", "backbone.xfeat.block1", "backbone.xfeat.block2",
-                           "backbone.xfeat.block3"],
+    "frozen_in_finetune": ["backbone.conv1", "backbone.bn1", "backbone.layer1", "backbone.layer2"],
+    # a backbone that starts from pretrained weights (the xfeat preset) keeps its layers down to 1/8 frozen
+    # in every stage: the point of starting from XFeat is its features learnt on real images, which one
+    # pair per step of planes and simulator at LR 1e-3 would overwrite (docs/matching.md)
+    "frozen_pretrained": ["backbone.xfeat.skip1", "backbone.xfeat.block1", "backbone.xfeat.block2",
+                          "backbone.xfeat.block3"],
     "finetune_lr_scale": 0.3,
 }
 
@@ -82,10 +84,12 @@ class MatcherTraining(L.LightningModule):
         self.model = PARALoFTR(model_conf)
         self.stage = stage
         self.max_steps = max_steps
-        if stage == "finetune":
-            for name, p in self.model.named_parameters():
-                if any(name.startswith(prefix + ".") for prefix in self.train_conf["frozen_in_finetune"]):
-                    p.requires_grad_(False)
+        frozen = list(self.train_conf["frozen_in_finetune"]) if stage == "finetune" else []
+        if model_conf.get("backbone_type") == "XFeat" and model_conf.get("xfeat", {}).get("pretrained", True):
+            frozen += self.train_conf["frozen_pretrained"]
+        for name, p in self.model.named_parameters():
+            if any(name.startswith(prefix + ".") for prefix in frozen):
+                p.requires_grad_(False)
 
     def compute_losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         """All loss terms for one batch, and the model output."""

@@ -110,8 +110,12 @@ def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points
 class KeyframeTracker:
     """Matches frames against the current keyframe image and decides when the next keyframe is due."""
 
-    def __init__(self, matcher, K: np.ndarray, width: int, height: int, config: FrontendConfig | None = None):
+    def __init__(self, matcher, K: np.ndarray, width: int, height: int, config: FrontendConfig | None = None,
+                 lens=None):
+        """``lens``: the camera's ``LensDistortion`` when it is not pinhole; matches are found on the raw
+        frames and undistorted before any geometry."""
         self.matcher = matcher
+        self.lens = lens
         self.K = np.asarray(K, dtype=float)
         self.width, self.height = width, height
         cfg = config or FrontendConfig()
@@ -151,7 +155,7 @@ class KeyframeTracker:
 
     def match(self, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
         """(keypoints in the keyframe (N,2), in ``image`` (N,2), confidences (N,), matcher ms): the matches the
-        front end uses, refined to sub-pixel for a detector-free matcher."""
+        front end uses, refined to sub-pixel for a detector-free matcher, in pinhole pixels (undistorted)."""
         import time
 
         c = self.cfg
@@ -163,6 +167,8 @@ class KeyframeTracker:
             gray = contrast_normalise(image)
             self._last_gray = (image, gray)  # set_keyframe(image) reuses it
             k1, _ = refine_matches_subpixel(self.kf_gray, gray, k0, k1, c.subpixel_window_px, c.subpixel_max_shift_px)
+        if self.lens is not None:
+            k0, k1 = self.lens.undistort(k0), self.lens.undistort(k1)
         return k0, k1, np.asarray(m["confidence"], float), ms
 
     def track(self, image: np.ndarray, R_prior: np.ndarray | None = None) -> FrameTrack:

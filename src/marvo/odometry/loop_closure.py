@@ -129,10 +129,10 @@ def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_
 
 
 def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
-                cfg: LoopConfig) -> tuple[np.ndarray, np.ndarray, int] | None:
+                cfg: LoopConfig, lens=None) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate.
 
-    A matcher that is not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's
+    ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole. A matcher that is not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's
     next leg) upside down: image j is then matched turned by 180 deg and its keypoints turned back."""
     T_est = np.linalg.inv(T_i) @ T_j
     turn = not getattr(matcher, "rotation_invariant", True) and abs(np.degrees(np.arctan2(T_est[1, 0], T_est[0, 0]))) > 90.0
@@ -140,6 +140,8 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
     k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
     if turn:
         k1 = np.array([img_j.shape[1] - 1, img_j.shape[0] - 1], float) - k1
+    if lens is not None:
+        k0, k1 = lens.undistort(k0), lens.undistort(k1)
     if cfg.rotation == "estimate":
         # the direction with the estimate's rotation held: 2-point RANSAC, robust to many outliers
         R_meas = T_est[:3, :3]
@@ -172,9 +174,9 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
 
 
 def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.ndarray,
-                 cfg: LoopConfig | None = None, prepare=None) -> list[LoopClosure]:
+                 cfg: LoopConfig | None = None, prepare=None, lens=None) -> list[LoopClosure]:
     """All verified loops among the keyframes (images re-read from the sequence, one pair at a time,
-    through ``prepare``, the front end's image preparation)."""
+    through ``prepare``, the front end's image preparation; ``lens`` as in ``verify_loop``)."""
     cfg = cfg or LoopConfig()
     prepare = prepare or (lambda image: image)
     if hasattr(matcher, "with_ratio"):
@@ -188,7 +190,7 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
             img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
         except (MarvoError, OSError, ValueError):
             continue
-        found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg)
+        found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg, lens=lens)
         if found is not None:
             T_ij, info, n = found
             loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))

@@ -24,7 +24,7 @@ from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses, write_jsonl, write_poses_tum
 from marvo.odometry.preprocess import preprocessor_for
-from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, imu_noise
+from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, imu_noise, lens_distortion
 from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother
 
 log = logging.getLogger("marvo.odometry")
@@ -84,8 +84,14 @@ def _read_frame(seq: Sequence, i: int, faults: _Faults, prepare) -> np.ndarray |
 
 
 def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use_pressure: bool = True,
-                 use_pgo: bool = True, viz: bool = False, progress: bool = True) -> dict:
+                 use_pgo: bool = True, viz: bool = False, progress: bool = True, calibration=(),
+                 time_offset_s: float | None = None) -> dict:
     """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
+
+    ``calibration``: files that replace the sequence's own camera or IMU calibration (Kalibr camchain or
+    imu YAML, or EuRoC sensor.yaml; ``read_calibration``). ``time_offset_s`` replaces the camera's
+    ``timeshift_cam_imu``: a frame stamped t was taken at t + offset on the IMU's clock, and the outputs
+    are stamped on that clock.
 
     Writes trajectory.tum (camera in world for every frame), keyframes.tum, pose_graph.g2o (SE(3)),
     pose_graph_se2.g2o, log.jsonl and summary.json; with ground truth also metrics.json and plots.
@@ -97,8 +103,10 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     writable_dir(out)
     started = time.time()
     try:
-        matcher_obj = load_matcher(matcher)
-        summary = _run(sequence_path, out, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz, progress)
+        with Sequence.open(sequence_path) as seq:
+            apply_calibration(seq, calibration, time_offset_s)
+            matcher_obj = load_matcher(matcher)
+            summary = _run(seq, sequence_path, out, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz, progress)
     except BaseException:
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed run leaves no empty folder behind
@@ -108,6 +116,29 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     if stale:
         log.info("removed %s left by an earlier run in %s", ", ".join(stale), out)
     return summary
+
+
+def apply_calibration(seq: Sequence, files=(), time_offset_s: float | None = None) -> None:
+    """Replace ``seq``'s camera and IMU calibration by those in ``files`` (``io.calibration.read_calibration``),
+    and its camera-IMU time offset by ``time_offset_s`` when given."""
+    from dataclasses import replace
+
+    from marvo.io.calibration import MAX_TIME_OFFSET_S, read_calibration
+
+    for path in files:
+        cam, imu = read_calibration(path)
+        if cam is not None:
+            if tuple(cam.resolution) != tuple(seq.cam0.resolution):
+                raise MarvoError(f"{path}: a {cam.width}x{cam.height} calibration, but {seq.root} holds "
+                                 f"{seq.cam0.width}x{seq.cam0.height} frames; calibrate at the recorded resolution")
+            seq.cam0 = replace(cam, rate_hz=cam.rate_hz or seq.cam0.rate_hz)
+        if imu is not None:
+            seq.imu_params = imu
+    if time_offset_s is not None:
+        if not np.isfinite(time_offset_s) or abs(time_offset_s) > MAX_TIME_OFFSET_S:
+            raise MarvoError(f"--time-offset {time_offset_s:g}: a camera-IMU offset is seconds, at most "
+                             f"{MAX_TIME_OFFSET_S:g} in size; is it in ms?")
+        seq.cam0 = replace(seq.cam0, time_offset_s=float(time_offset_s))
 
 
 def _overlap(t_sensor: np.ndarray, t_camera: np.ndarray) -> float:
@@ -124,14 +155,18 @@ RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "pose_graph.g2o", "pose_graph_
                "log.jsonl", "summary.json", "metrics.json", "top_view.png", "depth.png", "error.png")
 
 
-def _run(sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz, progress) -> dict:
-    seq = Sequence.open(sequence_path)
+def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz,
+         progress) -> dict:
     K, T_bs, width, height = camera_calibration(seq)
+    lens = lens_distortion(seq)
     faults = _Faults()
     n_frames = len(seq)
     if n_frames == 0:
         raise MarvoError(f"{sequence_path}: the sequence has no camera frames; check cam0/data.csv")
-    times = seq.timestamps_ns.astype(np.float64) * 1e-9
+    # the frames on the IMU's clock (Kalibr's timeshift_cam_imu): every output is stamped on it
+    offset_ns = int(round(float(getattr(seq.cam0, "time_offset_s", 0.0)) * 1e9))
+    frame_ns = seq.timestamps_ns.astype(np.int64) + offset_ns
+    times = frame_ns.astype(np.float64) * 1e-9
 
     noise = imu_noise(seq) if use_imu else None
     if use_imu and noise is None:
@@ -157,7 +192,7 @@ def _run(sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, 
             faults.warn("pressure_spike", "pressure spike at t=%.2f-%.2f s: readings ignored (Huber-robust depth factor)", a, b)
 
     prepare = preprocessor_for(matcher_obj)
-    tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj))
+    tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj), lens=lens)
     smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
                                 depth.lever_arm if depth is not None else None)
     kf = KeyframeLog()
@@ -246,7 +281,7 @@ def _run(sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, 
         raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
     t_loops = time.perf_counter()
     loops, pgo_info, frame_T = _close_loops_and_write(out, seq, kf, smoother, T_bs, thumbs, matcher_obj, K, prepare,
-                                                      depth, times, use_pgo)
+                                                      depth, times, frame_ns, use_pgo, lens)
     cost_s["loops_pgo_and_outputs"] = time.perf_counter() - t_loops
     wall_s = time.perf_counter() - t_wall
 
@@ -260,6 +295,9 @@ def _run(sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, 
         "real_time_factor": duration / max(wall_s, 1e-9),
         "backend_ms_p50": float(np.percentile(backend, 50)), "backend_ms_p95": float(np.percentile(backend, 95)),
         "tracking": states, "faults": faults.counts, "matched_frames": matched,
+        "camera": {"distortion_model": seq.cam0.distortion_model if lens is not None else "none",
+                   "distortion": [float(v) for v in seq.cam0.distortion] if lens is not None else [],
+                   "time_offset_s": offset_ns * 1e-9},
         "cost_ms_per_frame": {key: 1e3 * v / n_frames for key, v in cost_s.items()},
     }
     if seq.groundtruth is not None:
@@ -275,12 +313,11 @@ def _run(sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, 
 
         summary["plots"] = plot_run(out, times, frame_T)
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    seq.close()
     return summary
 
 
 def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: KeyframeSmoother, T_bs, thumbs,
-                           matcher, K, prepare, depth, times, use_pgo: bool):
+                           matcher, K, prepare, depth, times, frame_ns, use_pgo: bool, lens=None):
     """Loop closures and pose-graph optimisation over the keyframes, then the trajectory files.
 
     Returns (loops, what the PGO did, every frame's camera pose (N,4,4)).
@@ -292,14 +329,13 @@ def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: 
     kf_t = np.array(kf.times)
     loops, pgo_info = [], {"method": None}
     if use_pgo and len(kf.ids) > 2:
-        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, prepare=prepare)
+        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, prepare=prepare, lens=lens)
         if loops:
             graph = build_pose_graph(kf.ids, kf_T_cam, loops)
             kf_T_cam, pgo_info = optimise_pose_graph(graph, _kf_depths(depth, kf_t), T_bs, depth)
     # the written graph holds the final estimates, so RL-PGO starts from what this run reports
     write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
     frame_T = interpolate_poses(kf_t, kf_T_cam, times)
-    frame_ns = seq.timestamps_ns
     # the frames' own integer times, written exactly (keyframe times are frame times)
     write_poses_tum(out / "trajectory.tum", times, frame_T, frame_ns)
     write_poses_tum(out / "keyframes.tum", kf_t, kf_T_cam, frame_ns[np.clip(np.searchsorted(times, kf_t), 0, len(times) - 1)])
@@ -357,11 +393,12 @@ def _initialise(smoother: KeyframeSmoother, seq: Sequence, noise, depth, T_bs, t
     smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05)
 
 
-def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False) -> int:
+def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False,
+                calibration=(), time_offset=None) -> int:
     """CLI handler of ``marvo run``."""
     logging.basicConfig(level=logging.INFO, format="marvo: %(levelname)s: %(message)s")
     summary = run_sequence(sequence, out, matcher=matcher, use_imu=not no_imu, use_pressure=not no_pressure,
-                           use_pgo=not no_pgo, viz=viz)
+                           use_pgo=not no_pgo, viz=viz, calibration=calibration or (), time_offset_s=time_offset)
     msg = (f"{summary['frames']} frames, {summary['keyframes']} keyframes, {summary['loops']} loops, "
            f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")
     if "metrics" in summary:

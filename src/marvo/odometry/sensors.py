@@ -29,6 +29,16 @@ def camera_calibration(seq) -> tuple[np.ndarray, np.ndarray, int, int]:
     return K, T, int(cam.width), int(cam.height)
 
 
+def lens_distortion(seq):
+    """The ``LensDistortion`` of cam0 when its lens is not pinhole (matched points are undistorted before any
+    geometry), else None."""
+    from marvo.geometry.distortion import LensDistortion
+
+    cam = seq.cam0
+    lens = LensDistortion(cam.K, cam.distortion, getattr(cam, "distortion_model", "radtan"))
+    return None if lens.identity else lens
+
+
 def imu_noise(seq) -> ImuNoise | None:
     """IMU noise model from imu0/sensor.yaml, or None when the sequence has no usable IMU."""
     if seq.imu is None or len(seq.imu) < 10:
