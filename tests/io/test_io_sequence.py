@@ -242,6 +242,20 @@ def test_error_pressure_not_in_pascals(broken):
         Sequence.open(mav0)
 
 
+def test_a_gauge_sensor_with_zero_atmosphere_reads_the_same_depths(broken):
+    """Gauge pressure (0 at the surface) with ``atmospheric_pressure_pa: 0`` is accepted and gives the depths
+    of the absolute log; with the default atmosphere it is refused, not read 10 m off."""
+    mav0, data = broken
+    depth_absolute = Sequence.open(mav0).depth_from_pressure()
+    rows = [f"{t},{p - 101325.0}" for t, p in zip(data["t_pressure"], data["pa"])]
+    (mav0 / "pressure0" / "data.csv").write_text("#timestamp [ns],pressure [Pa]\n" + "\n".join(rows) + "\n")
+    with pytest.raises(MarvoError, match="atmospheric_pressure_pa: 0"):
+        Sequence.open(mav0)
+    yaml_path = mav0 / "pressure0" / "sensor.yaml"
+    yaml_path.write_text(yaml_path.read_text().replace("atmospheric_pressure_pa: 101325.0", "atmospheric_pressure_pa: 0.0"))
+    assert np.allclose(Sequence.open(mav0).depth_from_pressure(), depth_absolute, atol=1e-9)
+
+
 def test_error_accelerometer_in_g(broken):
     mav0, data = broken
     acc_g = data["accel"] / 9.81

@@ -269,3 +269,12 @@ def test_a_calibration_for_another_resolution_or_an_offset_in_ms_is_refused(tmp_
     assert "cam.yaml: a 320x240 calibration" in err and "Traceback" not in err
     assert main(["run", str(seq), "--out", str(tmp_path / "o"), "--matcher", "orb", "--time-offset", "80"]) != 0
     assert "is it in ms?" in capsys.readouterr().err
+
+
+def test_marvo_run_into_a_log_writes_a_few_progress_lines_not_one_per_frame(tmp_path, capsys):
+    seq = write_dive(tmp_path / "seq", seconds=3.0)
+    capsys.readouterr()
+    assert main(["run", str(seq), "--out", str(tmp_path / "out"), "--matcher", "orb", "--no-pgo"]) == 0
+    err = capsys.readouterr().err  # not a terminal: tqdm's mininterval applies
+    bars = [seg for seg in err.replace("\r", "\n").splitlines() if seg.startswith("marvo run:") and "frame" in seg]
+    assert 1 <= len(bars) <= 4, bars  # 30 frames; before the postfix stopped forcing a refresh: one per frame

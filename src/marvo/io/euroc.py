@@ -16,7 +16,7 @@ from marvo.io.frames import FileFrameSource
 from marvo.io.sequence import Sequence
 from marvo.io.tables import read_frame_csv, read_timestamped_csv
 from marvo.io.trajectory import groundtruth_from_tum, read_euroc_groundtruth
-from marvo.io.units import check_absolute_pressure, check_accel_units
+from marvo.io.units import check_absolute_pressure, check_accel_units, check_gyro_units
 
 
 def _listed_files(folder: Path, what: str) -> tuple[np.ndarray, list[Path]]:
@@ -49,14 +49,17 @@ def _read_imu(folder: Path):
     path = folder / "data.csv"
     t_ns, values = read_timestamped_csv(path, 6, "timestamp [ns],w_x,w_y,w_z [rad/s],a_x,a_y,a_z [m/s^2]")
     check_accel_units(values[:, 3:], str(path))
+    check_gyro_units(t_ns, values[:, :3], values[:, 3:], str(path))
     return (t_ns, values), read_imu_yaml(folder / "sensor.yaml")
 
 
 def _read_pressure(folder: Path):
     path = folder / "data.csv"
     t_ns, values = read_timestamped_csv(path, 1, "timestamp [ns],pressure [Pa]")
-    check_absolute_pressure(values[:, 0], str(path))
-    return (t_ns, values), read_pressure_yaml(folder / "sensor.yaml")
+    params = read_pressure_yaml(folder / "sensor.yaml")
+    if params["atmospheric_pressure_pa"] > 0:  # 0: a gauge sensor, which reads 0 at the surface
+        check_absolute_pressure(values[:, 0], str(path))
+    return (t_ns, values), params
 
 
 def _read_groundtruth(folder: Path):

@@ -22,7 +22,7 @@ from marvo.io.images import check_size, convert_image
 from marvo.io.ros_messages import camera_info_intrinsics, decode_depth_image, decode_image, stamp_ns
 from marvo.io.sequence import Sequence
 from marvo.io.tables import check_timestamps_ns, nearest_within
-from marvo.io.units import check_absolute_pressure, check_accel_units, check_depth_positive_down
+from marvo.io.units import check_absolute_pressure, check_accel_units, check_depth_positive_down, check_gyro_units
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 IMU_TYPES = ("sensor_msgs/msg/Imu",)
@@ -214,6 +214,7 @@ def _imu(path: Path, reader, imu_topic, imu_yaml):
             for t, _, m in _read_stream(reader, topic)]
     imu = _sorted_stream([r[0] for r in rows], [r[1] for r in rows], f"{path}:{topic}")
     check_accel_units(imu[1][:, 3:], f"{path}:{topic}")
+    check_gyro_units(imu[0], imu[1][:, :3], imu[1][:, 3:], f"{path}:{topic}")
     return imu, (read_imu_yaml(imu_yaml) if imu_yaml is not None else None)
 
 

@@ -274,7 +274,8 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
                     gyro.reset(t, smoother.estimates[k].bias.gyroscope())
             thumbs.append(_thumbnail(image) if image is not None else None)
         elapsed = time.perf_counter() - t_wall
-        bar.set_postfix(rtf=f"{(t - times[0]) / max(elapsed, 1e-9):.2f}", kf=k + 1, state=track.state)
+        # refresh=False: the bar redraws at its own mininterval (one line per 10 s in a log file)
+        bar.set_postfix(rtf=f"{(t - times[0]) / max(elapsed, 1e-9):.2f}", kf=k + 1, state=track.state, refresh=False)
         bar.update(1)
     bar.close()
     if k < 0:

@@ -111,7 +111,7 @@ def train(out: str | Path, steps: int | None = None, beta: float = 0.5, resume: 
         row = {"step": step, "episode_return": float(episode.rewards.sum()), "episode_length": episode.length,
                "num_edges": int(len(episode.edge_links)), "seconds": round(time.time() - t0, 1), **losses}
         log_rows.append(row)
-        bar.set_postfix(ret=f"{row['episode_return']:.3f}", alpha=f"{losses.get('alpha', 0):.3f}")
+        bar.set_postfix(ret=f"{row['episode_return']:.3f}", alpha=f"{losses.get('alpha', 0):.3f}", refresh=False)
         if step >= next_ckpt or step >= conf["steps"]:
             next_ckpt += conf["checkpoint_every"]
             _save_torch(ckpt_path, {"agent": agent.state_dict(), "critic_opt": agent.critic_opt.state_dict(),
