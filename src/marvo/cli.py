@@ -152,9 +152,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--time-offset", type=float, default=None, metavar="S",
                    help="camera-IMU time offset in seconds, Kalibr's timeshift_cam_imu (t_imu = t_cam + S); "
                         "default: the calibration's, else 0")
+    s.add_argument("--config", default=None, metavar="FILE.yaml",
+                   help="odometry settings overriding the defaults (any subset of marvo config show); "
+                        "the flags above override the file")
     _handler(s, "marvo.odometry.pipeline:run_command")
 
     # eval
+    config = cmd.add_parser("config", help="the odometry's settings").add_subparsers(dest="config_command", metavar="ACTION")
+    s = config.add_parser("show", help="print every odometry setting with its default, as YAML for marvo run --config")
+    _handler(s, "marvo.odometry.config:show_command")
+
     s = cmd.add_parser("eval", help="ATE / RPE / drift of a trajectory against ground truth")
     s.add_argument("estimate", help="TUM trajectory")
     s.add_argument("groundtruth", help="TUM trajectory or a sequence folder with ground truth")

@@ -25,28 +25,30 @@ OK, DEGRADED, LOST = "ok", "degraded", "lost"
 class FrontendConfig:
     """Thresholds of tracking and keyframe selection (pixels at the input resolution)."""
 
-    ransac_px: float = 1.0
-    min_inliers_ok: int = 60
+    ransac_px: float = 1.0  # RANSAC inlier threshold of the two-view models (Sampson error)
+    min_inliers_ok: int = 60  # a track with fewer inliers is "degraded"
     min_inliers: int = 15  # below: lost
     kf_parallax_frac: float = 0.05  # rotation-compensated median parallax, fraction of the image width
     kf_min_overlap: float = 0.5  # inliers relative to the best seen against this keyframe
-    kf_max_interval_s: float = 1.0
-    kf_min_interval_s: float = 0.1
+    kf_max_interval_s: float = 1.0  # a keyframe at least this often
+    kf_min_interval_s: float = 0.1  # and at most this often
     low_parallax_px: float = 4.0  # below: the translation direction is noise, keep only the rotation
     stationary_parallax_px: float = 0.5  # below, with a pure-rotation fit: the camera did not move
-    coverage_grid: tuple[int, int] = (8, 6)
-    ratio_match_px: float = 1.5  # a keyframe keypoint seen in two pairs: same point within this
-    # (at least half the keypoint grid of a detector-free matcher, whose image0 keypoints are grid cells
-    # and image1 keypoints refined positions, so the same seabed point is never the same keypoint)
-    min_ratio_points: int = 8
+    coverage_grid: tuple[int, int] = (8, 6)  # columns, rows of the grid whose occupied share is the coverage
+    # a keyframe keypoint seen in two pairs is the same point within this (at least half the keypoint grid of
+    # a detector-free matcher, whose image0 keypoints are grid cells and image1 keypoints refined positions,
+    # so the same seabed point is never the same keypoint)
+    ratio_match_px: float = 1.5
+    min_ratio_points: int = 8  # points seen in both pairs needed for a scale ratio
     # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
-    # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway)
+    # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway); learned
+    # matchers take learned.max_skipped_frames
     max_skipped_frames: int = 0
     # detector-free matches are refined to sub-pixel by Lucas-Kanade on CLAHE frames (matching/refine.py):
     # the translation direction's median error fell from 0.78 to 0.13 deg on the 7C survey's keyframe pairs
     # (python -m marvo.eval.frontend_check, docs/odometry.md)
     subpixel_window_px: int = 15
-    subpixel_max_shift_px: float = 2.0
+    subpixel_max_shift_px: float = 2.0  # a refinement moving a match further than this keeps the matcher's position
     skip_parallax_margin: float = 0.85  # match once the predicted parallax reaches this share of the keyframe bound
 
 

@@ -14,26 +14,28 @@ from marvo.geometry.two_view import unit_baseline_depths
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, scale_log_ratio
 from marvo.odometry.smoother import VisualConstraint
 
-#: the inlier count (confidence-weighted) and coverage at which the base sigmas hold
-REFERENCE_INLIERS = 150.0
-REFERENCE_COVERAGE = 0.5
-#: base sigmas: rotation of an essential-matrix pose, and the angular error of its translation direction
-BASE_SIGMA_ROT = np.radians(0.3)
-BASE_SIGMA_DIR = np.radians(2.0)
-#: variance scales past these bounds carry no more information (or are no better) than the bounds
-VARIANCE_SCALE_RANGE = (0.25, 400.0)
-ROTATION_FROM_PRIOR_INFLATION = 10.0
-#: the direction of a shorter baseline is worse in proportion (pixel noise over parallax)
-REFERENCE_PARALLAX_PX = 10.0
-#: metres: a predicted displacement shorter than this cannot tell a flipped direction
-MIN_PREDICTED_MOTION_M = 0.05
+@dataclass
+class ConstraintConfig:
+    """The adaptive covariance of a visual constraint (Sec. 5.2): base sigmas and what scales them."""
+
+    reference_inliers: float = 150.0  # confidence-weighted inlier count at which the base sigmas hold
+    reference_coverage: float = 0.5  # share of the coverage grid's cells with inliers at which they hold
+    base_sigma_rot_deg: float = 0.3  # rotation of a two-view pose
+    base_sigma_dir_deg: float = 2.0  # angular error of its translation direction
+    # variance scales past these bounds carry no more information (or are no better) than the bounds
+    variance_scale_min: float = 0.25
+    variance_scale_max: float = 400.0  # (see variance_scale_min)
+    rotation_from_prior_inflation: float = 10.0  # a rotation taken from the gyro is no visual measurement: weak
+    reference_parallax_px: float = 10.0  # a shorter baseline's direction is worse in proportion
+    min_predicted_motion_m: float = 0.05  # shorter IMU-predicted displacements cannot tell a flipped direction
 
 
-def adaptive_variance_scale(inlier_confidence: float, coverage: float) -> float:
+def adaptive_variance_scale(inlier_confidence: float, coverage: float, cfg: ConstraintConfig | None = None) -> float:
     """Variance multiplier, inversely proportional to the weighted inlier count and to the coverage."""
+    c = cfg or ConstraintConfig()
     n = max(inlier_confidence, 1.0)
-    c = max(coverage, 1e-2)
-    return float(np.clip((REFERENCE_INLIERS / n) * (REFERENCE_COVERAGE / c), *VARIANCE_SCALE_RANGE))
+    cov = max(coverage, 1e-2)
+    return float(np.clip((c.reference_inliers / n) * (c.reference_coverage / cov), c.variance_scale_min, c.variance_scale_max))
 
 
 @dataclass
@@ -56,6 +58,7 @@ class KeyframeLog:
     last_constraint: VisualConstraint | None = None
     last_points: _PairPoints | None = None
     constraints: list[VisualConstraint] = field(default_factory=list)
+    constraint_cfg: ConstraintConfig = field(default_factory=ConstraintConfig)
 
     def add(self, k: int, frame: int, t: float, track: FrameTrack, cons: VisualConstraint | None, smoother,
             backend_ms: float | None = None) -> None:
@@ -71,7 +74,7 @@ class KeyframeLog:
             "keyframe": k, "frame": frame, "t": t, "state": track.state, "matches": track.num_matches,
             "inliers": track.num_inliers, "coverage": round(track.coverage, 4),
             "parallax_px": round(track.parallax_px, 2),
-            "covariance_scale": None if cons is None else round(adaptive_variance_scale(track.inlier_confidence, track.coverage), 4),
+            "covariance_scale": None if cons is None else round(adaptive_variance_scale(track.inlier_confidence, track.coverage, self.constraint_cfg), 4),
             "direction_used": None if cons is None else cons.use_direction,
             "scale_log_ratio": None if cons is None or cons.log_ratio is None else round(cons.log_ratio, 5),
             "match_ms": round(track.match_ms, 2), "backend_ms": None if backend_ms is None else round(backend_ms, 3),
@@ -90,18 +93,20 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
     if track.state == LOST or track.R is None:
         kf.last_constraint, kf.last_points = None, None
         return None
-    var = adaptive_variance_scale(track.inlier_confidence, track.coverage)
+    cc = kf.constraint_cfg
+    var = adaptive_variance_scale(track.inlier_confidence, track.coverage, cc)
     sd = float(np.sqrt(var))
     # a rotation taken from the gyro is no independent visual measurement: keep it weak
-    rot_sd = sd * (ROTATION_FROM_PRIOR_INFLATION if track.rotation_from_prior else 1.0)
+    rot_sd = sd * (cc.rotation_from_prior_inflation if track.rotation_from_prior else 1.0)
     # the track maps keyframe into frame (X_k = R X_prev + t); the factor wants camera k seen from k_prev
     R_ij = track.R.T
     has_direction = track.t is not None and track.parallax_px >= cfg.low_parallax_px
     u_ij = -track.R.T @ track.t if track.t is not None else np.array([0.0, 0.0, 1.0])
-    if has_direction and u_predicted is not None and np.linalg.norm(u_predicted) > MIN_PREDICTED_MOTION_M:
+    if has_direction and u_predicted is not None and np.linalg.norm(u_predicted) > cc.min_predicted_motion_m:
         has_direction = float(np.dot(u_ij, u_predicted)) > 0.0
-    cons = VisualConstraint(kf_i=k_prev, kf_j=k, R_ij=R_ij, u_ij=u_ij, sigma_rot=BASE_SIGMA_ROT * rot_sd,
-                            sigma_dir=BASE_SIGMA_DIR * sd * max(1.0, REFERENCE_PARALLAX_PX / max(track.parallax_px, 1e-3)),
+    cons = VisualConstraint(kf_i=k_prev, kf_j=k, R_ij=R_ij, u_ij=u_ij, sigma_rot=np.radians(cc.base_sigma_rot_deg) * rot_sd,
+                            sigma_dir=np.radians(cc.base_sigma_dir_deg) * sd
+                            * max(1.0, cc.reference_parallax_px / max(track.parallax_px, 1e-3)),
                             use_direction=has_direction,
                             stationary=track.t is None and track.parallax_px < cfg.stationary_parallax_px)
     points = None

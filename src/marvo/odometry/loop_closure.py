@@ -26,22 +26,24 @@ log = logging.getLogger("marvo.odometry")
 
 @dataclass
 class LoopConfig:
+    """Loop candidates, their verification and the information of a loop edge."""
+
     # keyframes closer than this (estimated camera positions) are candidates: the 60 s 7C survey's legs
     # run 2.2 m apart at 2.9 m altitude (45 % footprint overlap), which 1.5 m never reached
     radius_m: float = 3.0
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
-    min_inliers: int = 25
+    min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
     # legs the ratio test leaves 8-42 ORB matches, and with the rotation held by the estimate the 2-point
     # direction RANSAC finds 29-63 inliers among the ~400 mutual matches (docs/odometry.md)
     classical_ratio: float = 1.0
-    max_rotation_error_deg: float = 10.0
+    max_rotation_error_deg: float = 10.0  # measured-rotation loops: against the estimate's
     # ripples and pipes give consistent false matches whose direction is 20-150 deg off (revisit_check)
     max_direction_error_deg: float = 15.0
-    min_baseline_for_direction_m: float = 0.2
-    sigma_rot_rad: float = np.radians(1.0)
-    sigma_dir_rad: float = np.radians(2.0)
+    min_baseline_for_direction_m: float = 0.2  # a shorter revisit says "same place", with no direction
+    sigma_rot_rad: float = float(np.radians(1.0))  # loop edge rotation sigma
+    sigma_dir_rad: float = float(np.radians(2.0))  # loop edge direction sigma
     # "estimate": the edge keeps the smoother's relative rotation (gyro + vision) and refits only the
     # direction with it held; "measured": the loop's own essential/homography rotation. On the 60 s 7C
     # survey the one accepted loop's measured rotation was 4.9 deg off the truth, the estimate's 0.1 deg

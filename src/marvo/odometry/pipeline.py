@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import gtsam
@@ -19,6 +20,7 @@ from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text, remove_stale, writable_dir
 from marvo.io.progress import progress_bar
 from marvo.io.sequence import Sequence
+from marvo.odometry.config import LearnedFrontendConfig, OdometryConfig, config_to_dict, validate_config
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
@@ -32,36 +34,33 @@ log = logging.getLogger("marvo.odometry")
 #: The odometry's default matcher: `orb` (on CLAHE frames) until the learned matcher meets the odometry's
 #: targets in `marvo bench vo` (docs/odometry.md has the measurements); `--matcher marvo` runs PARA-LoFTR.
 DEFAULT_MATCHER = "orb"
-#: rad/s: the gyro-bias prior when the dive starts moving (typical MEMS turn-on bias)
-MOVING_START_GYRO_BIAS_SIGMA = 0.01
 
 
 #: learned (detector-free) matchers as the odometry runs them: each frame is encoded once and its encoding
-#: reused when it becomes the keyframe, and at most 400 coarse matches are refined (docs/odometry.md)
+#: reused when it becomes the keyframe, and at most ``learned.max_matches`` coarse matches are refined
 LEARNED_MATCHERS = ("marvo", "marvo-nophys", "loftr")
-LEARNED_ODOMETRY_OPTIONS = {"encode_separately": True, "max_matches": 400}
-#: a learned matcher skips up to this many frames while no keyframe is due (FrontendConfig.max_skipped_frames)
-LEARNED_MAX_SKIPPED_FRAMES = 3
 
 
-def load_matcher(name: str | None):
+def load_matcher(name: str | None, cfg: LearnedFrontendConfig | None = None):
     """The named matcher (default ``DEFAULT_MATCHER``) with the options the odometry runs it with."""
     from marvo.matching import get_matcher
 
+    cfg = cfg or LearnedFrontendConfig()
     name = (name or DEFAULT_MATCHER).lower()
     if name not in LEARNED_MATCHERS:
         return get_matcher(name)
     try:
-        return get_matcher(name, **LEARNED_ODOMETRY_OPTIONS)
+        return get_matcher(name, encode_separately=True, max_matches=cfg.max_matches)
     except MarvoError as err:
         raise MarvoError(f"{err}; or run the classical front end with --matcher orb") from err
 
 
-def frontend_config(matcher) -> FrontendConfig:
+def frontend_config(matcher, cfg: OdometryConfig | None = None) -> FrontendConfig:
     """The front end's settings for ``matcher``: learned matchers match only when a keyframe may be due."""
+    cfg = cfg or OdometryConfig()
     if getattr(matcher, "name", "") in LEARNED_MATCHERS:
-        return FrontendConfig(max_skipped_frames=LEARNED_MAX_SKIPPED_FRAMES)
-    return FrontendConfig()
+        return replace(cfg.frontend, max_skipped_frames=cfg.learned.max_skipped_frames)
+    return cfg.frontend
 
 
 class _Faults:
@@ -83,10 +82,13 @@ def _read_frame(seq: Sequence, i: int, faults: _Faults, prepare) -> np.ndarray |
         return None
 
 
-def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use_pressure: bool = True,
-                 use_pgo: bool = True, viz: bool = False, progress: bool = True, calibration=(),
-                 time_offset_s: float | None = None) -> dict:
+def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = None, use_pressure: bool | None = None,
+                 use_pgo: bool | None = None, viz: bool = False, progress: bool = True, calibration=(),
+                 time_offset_s: float | None = None, config: OdometryConfig | None = None) -> dict:
     """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
+
+    ``config`` holds every tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure``
+    and ``use_pgo`` override its ``matcher``, ``imu``, ``pressure`` and ``pgo`` when given.
 
     ``calibration``: files that replace the sequence's own camera or IMU calibration (Kalibr camchain or
     imu YAML, or EuRoC sensor.yaml; ``read_calibration``). ``time_offset_s`` replaces the camera's
@@ -98,6 +100,11 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     Returns the summary dict (with ``metrics`` when ground truth exists).
     """
     # weights that do not load, or an output folder that cannot be written, stop the run before any frame
+    cfg = config or OdometryConfig()
+    overrides = {k: v for k, v in (("matcher", matcher), ("imu", use_imu), ("pressure", use_pressure), ("pgo", use_pgo))
+                 if v is not None}
+    cfg = replace(cfg, **overrides)
+    validate_config(cfg)
     out = Path(out_dir)
     created = not out.exists()
     writable_dir(out)
@@ -105,8 +112,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool = True, use
     try:
         with Sequence.open(sequence_path) as seq:
             apply_calibration(seq, calibration, time_offset_s)
-            matcher_obj = load_matcher(matcher)
-            summary = _run(seq, sequence_path, out, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz, progress)
+            matcher_obj = load_matcher(cfg.matcher or None, cfg.learned)
+            summary = _run(seq, sequence_path, out, cfg, matcher_obj, viz, progress)
     except BaseException:
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed run leaves no empty folder behind
@@ -155,8 +162,8 @@ RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "pose_graph.g2o", "pose_graph_
                "log.jsonl", "summary.json", "metrics.json", "top_view.png", "depth.png", "error.png")
 
 
-def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu, use_pressure, use_pgo, viz,
-         progress) -> dict:
+def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_obj, viz, progress) -> dict:
+    use_imu, use_pressure, use_pgo = cfg.imu, cfg.pressure, cfg.pgo
     K, T_bs, width, height = camera_calibration(seq)
     lens = lens_distortion(seq)
     faults = _Faults()
@@ -176,7 +183,7 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
         faults.warn("imu_not_overlapping", "%s: the IMU log covers %.0f %% of the camera's time span (wrong time "
                     "unit or clock?): running without IMU", sequence_path, 100 * covered)
         noise = None
-    depth = depth_sensor(seq) if use_pressure else None
+    depth = depth_sensor(seq, cfg.depth) if use_pressure else None
     if use_pressure and depth is None:
         faults.warn("missing_pressure", "%s has no pressure log: running without the depth factor", sequence_path)
     covered = _overlap(depth.t, times) if depth is not None else 1.0
@@ -192,10 +199,10 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
             faults.warn("pressure_spike", "pressure spike at t=%.2f-%.2f s: readings ignored (Huber-robust depth factor)", a, b)
 
     prepare = preprocessor_for(matcher_obj)
-    tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj), lens=lens)
+    tracker = KeyframeTracker(matcher_obj, K, width, height, frontend_config(matcher_obj, cfg), lens=lens)
     smoother = KeyframeSmoother(T_bs, preintegration_params(noise) if noise is not None else None,
-                                depth.lever_arm if depth is not None else None)
-    kf = KeyframeLog()
+                                depth.lever_arm if depth is not None else None, cfg.smoother)
+    kf = KeyframeLog(constraint_cfg=cfg.constraints)
     frame_state = np.full(n_frames, LOST, dtype=object)
     thumbs = []
     gyro = GyroRotation(seq.imu) if noise is not None else None
@@ -282,7 +289,7 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
         raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
     t_loops = time.perf_counter()
     loops, pgo_info, frame_T = _close_loops_and_write(out, seq, kf, smoother, T_bs, thumbs, matcher_obj, K, prepare,
-                                                      depth, times, frame_ns, use_pgo, lens)
+                                                      depth, times, frame_ns, cfg, lens)
     cost_s["loops_pgo_and_outputs"] = time.perf_counter() - t_loops
     wall_s = time.perf_counter() - t_wall
 
@@ -291,7 +298,7 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
     states = {s: int(np.sum(frame_state == s)) for s in ("ok", "degraded", "lost")}
     summary = {
         "sequence": str(sequence_path), "frames": n_frames, "keyframes": len(kf.ids),
-        "matcher": getattr(matcher_obj, "name", str(matcher)), "imu": noise is not None, "pressure": depth is not None,
+        "matcher": getattr(matcher_obj, "name", cfg.matcher or DEFAULT_MATCHER), "imu": noise is not None, "pressure": depth is not None,
         "pgo": pgo_info, "loops": len(loops), "wall_s": wall_s, "duration_s": duration,
         "real_time_factor": duration / max(wall_s, 1e-9),
         "backend_ms_p50": float(np.percentile(backend, 50)), "backend_ms_p95": float(np.percentile(backend, 95)),
@@ -300,6 +307,7 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
                    "distortion": [float(v) for v in seq.cam0.distortion] if lens is not None else [],
                    "time_offset_s": offset_ns * 1e-9},
         "cost_ms_per_frame": {key: 1e3 * v / n_frames for key, v in cost_s.items()},
+        "config": config_to_dict(cfg),
     }
     if seq.groundtruth is not None:
         from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
@@ -318,7 +326,7 @@ def _run(seq: Sequence, sequence_path, out: Path, matcher, matcher_obj, use_imu,
 
 
 def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: KeyframeSmoother, T_bs, thumbs,
-                           matcher, K, prepare, depth, times, frame_ns, use_pgo: bool, lens=None):
+                           matcher, K, prepare, depth, times, frame_ns, cfg: OdometryConfig, lens=None):
     """Loop closures and pose-graph optimisation over the keyframes, then the trajectory files.
 
     Returns (loops, what the PGO did, every frame's camera pose (N,4,4)).
@@ -329,13 +337,13 @@ def _close_loops_and_write(out: Path, seq: Sequence, kf: KeyframeLog, smoother: 
     kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(T_bs))).matrix() for j in kf.ids])
     kf_t = np.array(kf.times)
     loops, pgo_info = [], {"method": None}
-    if use_pgo and len(kf.ids) > 2:
-        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, prepare=prepare, lens=lens)
+    if cfg.pgo and len(kf.ids) > 2:
+        loops = detect_loops(seq, kf, kf_T_cam, thumbs, matcher, K, cfg=cfg.loops, prepare=prepare, lens=lens)
         if loops:
-            graph = build_pose_graph(kf.ids, kf_T_cam, loops)
+            graph = build_pose_graph(kf.ids, kf_T_cam, loops, cfg.pose_graph)
             kf_T_cam, pgo_info = optimise_pose_graph(graph, _kf_depths(depth, kf_t), T_bs, depth)
     # the written graph holds the final estimates, so RL-PGO starts from what this run reports
-    write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops))
+    write_pose_graphs(out, build_pose_graph(kf.ids, kf_T_cam, loops, cfg.pose_graph))
     frame_T = interpolate_poses(kf_t, kf_T_cam, times)
     # the frames' own integer times, written exactly (keyframe times are frame times)
     write_poses_tum(out / "trajectory.tum", times, frame_T, frame_ns)
@@ -371,6 +379,7 @@ def _thumbnail(image: np.ndarray) -> np.ndarray:
 def _initialise(smoother: KeyframeSmoother, seq: Sequence, noise, depth, T_bs, t: float, faults: _Faults) -> None:
     """First keyframe: attitude and gyro bias from a still IMU window, position z from pressure."""
     bias = gtsam.imuBias.ConstantBias()
+    moving = False
     if noise is not None:
         init = static_initialisation(seq.imu, t, R_bi=noise.T_BS[:3, :3])
         if not init.low_motion:
@@ -382,7 +391,7 @@ def _initialise(smoother: KeyframeSmoother, seq: Sequence, noise, depth, T_bs, t
         if init.low_motion:
             bias = gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)
         else:
-            smoother.cfg.prior_gyro_bias_sigma = MOVING_START_GYRO_BIAS_SIGMA
+            moving = True
     else:
         # without an IMU the body is assumed level at the start: there is no gravity to tell otherwise
         R_wb = np.eye(3)
@@ -391,15 +400,19 @@ def _initialise(smoother: KeyframeSmoother, seq: Sequence, noise, depth, T_bs, t
     if z is not None:
         p[2] -= (R_wb @ depth.lever_arm)[2]
     est = KeyframeEstimate(t=t, pose=gtsam.Pose3(gtsam.Rot3(R_wb), p), velocity=np.zeros(3), bias=bias)
-    smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05)
+    smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05, moving=moving)
 
 
 def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False,
-                calibration=(), time_offset=None) -> int:
-    """CLI handler of ``marvo run``."""
+                calibration=(), time_offset=None, config=None) -> int:
+    """CLI handler of ``marvo run``: ``--config`` settings, with the flags given on the command line over them."""
+    from marvo.odometry.config import read_config
+
     logging.basicConfig(level=logging.INFO, format="marvo: %(levelname)s: %(message)s")
-    summary = run_sequence(sequence, out, matcher=matcher, use_imu=not no_imu, use_pressure=not no_pressure,
-                           use_pgo=not no_pgo, viz=viz, calibration=calibration or (), time_offset_s=time_offset)
+    cfg = read_config(config) if config is not None else None
+    summary = run_sequence(sequence, out, matcher=matcher, use_imu=False if no_imu else None,
+                           use_pressure=False if no_pressure else None, use_pgo=False if no_pgo else None, viz=viz,
+                           calibration=calibration or (), time_offset_s=time_offset, config=cfg)
     msg = (f"{summary['frames']} frames, {summary['keyframes']} keyframes, {summary['loops']} loops, "
            f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")
     if "metrics" in summary:

@@ -7,6 +7,7 @@ the verified loops. The SE(2) projection keeps x, y, yaw; roll, pitch and z are 
 from __future__ import annotations
 
 import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import gtsam
@@ -18,10 +19,13 @@ from marvo.io.posegraph import PoseGraph2D, PoseGraph3D, write_g2o
 
 log = logging.getLogger("marvo.odometry")
 
-#: odometry edge sigmas: rotation (rad), translation (m) = base + fraction of the step
-ODOM_SIGMA_ROT = np.radians(0.3)
-ODOM_SIGMA_TRANS_BASE = 0.01
-ODOM_SIGMA_TRANS_FRAC = 0.02
+@dataclass
+class PoseGraphConfig:
+    """Odometry edges of the keyframe pose graph (loop edges carry their own information)."""
+
+    odom_sigma_rot_deg: float = 0.3  # rotation of one keyframe-to-keyframe edge
+    odom_sigma_trans_base_m: float = 0.01  # translation sigma of an edge: base ...
+    odom_sigma_trans_frac: float = 0.02  # ... plus this share of the edge's length
 
 
 def _to7(T: np.ndarray) -> np.ndarray:
@@ -35,16 +39,17 @@ def _from7(v: np.ndarray) -> np.ndarray:
     return T
 
 
-def build_pose_graph(kf_ids: list[int], kf_T_cam: np.ndarray, loops: list) -> PoseGraph3D:
+def build_pose_graph(kf_ids: list[int], kf_T_cam: np.ndarray, loops: list, cfg: PoseGraphConfig | None = None) -> PoseGraph3D:
     """Keyframe graph: odometry edges between consecutive keyframes plus loop edges."""
+    cfg = cfg or PoseGraphConfig()
     n = len(kf_ids)
     edges, meas, info = [], [], []
     for a in range(n - 1):
         rel = np.linalg.inv(kf_T_cam[a]) @ kf_T_cam[a + 1]
-        st = ODOM_SIGMA_TRANS_BASE + ODOM_SIGMA_TRANS_FRAC * float(np.linalg.norm(rel[:3, 3]))
+        st = cfg.odom_sigma_trans_base_m + cfg.odom_sigma_trans_frac * float(np.linalg.norm(rel[:3, 3]))
         edges.append((a, a + 1))
         meas.append(_to7(rel))
-        info.append(np.diag(np.r_[np.full(3, 1 / st**2), np.full(3, 1 / ODOM_SIGMA_ROT**2)]))
+        info.append(np.diag(np.r_[np.full(3, 1 / st**2), np.full(3, 1 / np.radians(cfg.odom_sigma_rot_deg) ** 2)]))
     for lc in loops:
         if abs(lc.j - lc.i) == 1:
             continue  # already an odometry edge

@@ -63,6 +63,16 @@ def imu_gaps(imu: np.ndarray, rate_hz: float, factor: float = 5.0) -> list[tuple
 
 
 @dataclass
+class DepthConfig:
+    """How pressure readings become depth measurements."""
+
+    window_s: float = 0.1  # a keyframe's depth: the median of the clean readings within +- this
+    spike_sigmas: float = 10.0  # a reading this many noise sigmas off the running median is a spike ...
+    spike_min_m: float = 0.2  # ... and at least this far off (what a vehicle cannot move between readings)
+    sigma_m: float | None = None  # one reading's depth sigma; None: the sensor.yaml's noise_pa / (rho g)
+
+
+@dataclass
 class DepthSensor:
     """Depth below the surface from the pressure log, spikes masked, and the sensor's position in the body."""
 
@@ -71,9 +81,12 @@ class DepthSensor:
     spike: np.ndarray  # (P,) bool
     sigma: float  # m, one reading
     lever_arm: np.ndarray  # (3,) sensor position in the body frame
+    window_s: float = 0.1
 
-    def z_at(self, t: float, half_window: float = 0.1) -> float | None:
-        """World z (= -depth) at time t: the median of the clean readings within +-half_window, or None."""
+    def z_at(self, t: float, half_window: float | None = None) -> float | None:
+        """World z (= -depth) at time t: the median of the clean readings within +-half_window (default the
+        config's ``window_s``), or None."""
+        half_window = self.window_s if half_window is None else half_window
         i0, i1 = np.searchsorted(self.t, [t - half_window, t + half_window])
         sel = ~self.spike[i0:i1]
         if not sel.any():
@@ -88,8 +101,9 @@ class DepthSensor:
         return [(float(self.t[a]), float(self.t[b])) for a, b in zip(starts, ends)]
 
 
-def depth_sensor(seq) -> DepthSensor | None:
+def depth_sensor(seq, cfg: DepthConfig | None = None) -> DepthSensor | None:
     """The depth stream from pressure0, or None when the sequence has none."""
+    cfg = cfg or DepthConfig()
     d = seq.depth_from_pressure() if seq.pressure is not None else None
     if d is None or len(d) < 3:
         return None
@@ -99,6 +113,8 @@ def depth_sensor(seq) -> DepthSensor | None:
     rate = (len(t) - 1) / max(t[-1] - t[0], 1e-9)
     med = median_filter(depth, size=max(5, int(rate) | 1), mode="nearest")
     # a spike is far outside both the noise and what the vehicle can move between readings
-    spike = np.abs(depth - med) > max(10.0 * sigma, 0.2)
+    spike = np.abs(depth - med) > max(cfg.spike_sigmas * sigma, cfg.spike_min_m)
+    if cfg.sigma_m is not None:
+        sigma = float(cfg.sigma_m)
     lever = np.asarray(p.get("T_BS", np.eye(4)), float)[:3, 3]
-    return DepthSensor(t=t, depth=depth, spike=spike, sigma=max(sigma, 1e-3), lever_arm=lever)
+    return DepthSensor(t=t, depth=depth, spike=spike, sigma=max(sigma, 1e-3), lever_arm=lever, window_s=cfg.window_s)

@@ -77,6 +77,7 @@ class SmootherConfig:
     prior_pos_sigma: float = 1e-3  # m: the first position defines the world origin
     prior_vel_sigma: float = 0.5  # m/s: an AUV cruises below this
     prior_gyro_bias_sigma: float = 2e-3  # rad/s after the static window
+    prior_gyro_bias_sigma_moving: float = 0.01  # rad/s when the dive starts moving (typical MEMS turn-on bias)
     prior_accel_bias_sigma: float = 0.05  # m/s^2
     motion_rot_sigma_per_s: float = 0.3  # rad/s, the no-IMU constant-velocity prior
     motion_trans_sigma_per_s: float = 0.5  # m/s
@@ -84,8 +85,8 @@ class SmootherConfig:
     first_scale_sigma_with_depth: float = 2.0  # log-units: a hint only, pressure may observe the scale
     min_baseline_m: float = 0.02  # floor for the translation sigma of the visual factor
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
-    huber_k: float = 1.345
-    relinearize_threshold: float = 0.01
+    huber_k: float = 1.345  # Huber kernel width of the visual and depth factors (in sigmas)
+    relinearize_threshold: float = 0.01  # ISAM2's relinearisation threshold
     relinearize_skip: int = 1  # every update: skipping (5) cut p50 11 -> 4 ms but broke monocular convergence
 
 
@@ -105,6 +106,7 @@ class KeyframeSmoother:
         self._constraint_key: dict[int, int] = {}
         self._last_k: int | None = None
         self._scale_anchored = False
+        self.moving_start = False
         self._smoother = self._new_smoother()
 
     def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
@@ -137,15 +139,20 @@ class KeyframeSmoother:
         stamps[X(k)] = est.t
         if self.use_imu:
             graph.add(gtsam.PriorFactorVector(V(k), est.velocity, gtsam.noiseModel.Isotropic.Sigma(3, c.prior_vel_sigma)))
-            bias_sig = np.r_[np.full(3, c.prior_accel_bias_sigma), np.full(3, c.prior_gyro_bias_sigma)]
+            gyro_sigma = c.prior_gyro_bias_sigma_moving if self.moving_start else c.prior_gyro_bias_sigma
+            bias_sig = np.r_[np.full(3, c.prior_accel_bias_sigma), np.full(3, gyro_sigma)]
             graph.add(gtsam.PriorFactorConstantBias(B(k), est.bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sig)))
             values.insert(V(k), est.velocity)
             values.insert(B(k), est.bias)
             stamps[V(k)] = est.t
             stamps[B(k)] = est.t
 
-    def initialise(self, k: int, est: KeyframeEstimate, z_meas: float | None = None, z_sigma: float = 0.05) -> None:
-        """Start the window at keyframe k with priors on its state (and a depth reading)."""
+    def initialise(self, k: int, est: KeyframeEstimate, z_meas: float | None = None, z_sigma: float = 0.05,
+                   moving: bool = False) -> None:
+        """Start the window at keyframe k with priors on its state (and a depth reading). ``moving``: the dive
+        starts moving, so the gyro bias is not the still window's mean and gets the wider prior (also when the
+        state is later re-initialised)."""
+        self.moving_start = moving
         graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
         self._prior_factors(k, est, graph, values, stamps, self.cfg.prior_pos_sigma, self.cfg.prior_rot_sigma)
         if z_meas is not None:

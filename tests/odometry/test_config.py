@@ -1,0 +1,70 @@
+"""The odometry's one configuration: the YAML round trip, overrides, bad files, and a run that records it."""
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import yaml
+
+from marvo.cli import main
+from marvo.errors import MarvoError
+from marvo.io.trajectory import read_tum
+from marvo.odometry.config import OdometryConfig, config_from_dict, config_to_dict, config_yaml, read_config
+
+from odometry.planar_dive import write_dive
+
+
+def test_config_show_is_every_default_with_a_comment_and_reads_back_as_the_defaults(capsys):
+    assert main(["config", "show"]) == 0
+    text = capsys.readouterr().out
+    assert text.strip() == config_yaml().strip()
+    assert config_from_dict(yaml.safe_load(text), "show") == OdometryConfig()
+    leaves = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#") and not ln.rstrip().endswith(":")
+              and ":" in ln.split("#")[0] and not ln.split("#")[0].rstrip().endswith(":")]
+    assert len(leaves) > 60
+    assert [ln for ln in leaves if "#" not in ln] == []  # every setting says what it is
+
+
+def test_a_partial_file_overrides_only_what_it_names(tmp_path):
+    path = tmp_path / "rig.yaml"
+    path.write_text("frontend:\n  min_inliers: 30\n  coverage_grid: [4, 3]\nloops:\n  radius_m: 6\n"
+                    "depth:\n  sigma_m: 0.02\nsmoother:\n  lag_s: 1.5\n")
+    cfg = read_config(path)
+    default = OdometryConfig()
+    assert cfg.frontend.min_inliers == 30 and cfg.frontend.coverage_grid == (4, 3) and cfg.loops.radius_m == 6.0
+    assert cfg.depth.sigma_m == 0.02 and cfg.smoother.lag_s == 1.5
+    assert dataclasses.replace(cfg.frontend, min_inliers=15, coverage_grid=(8, 6)) == default.frontend
+    assert cfg.smoother.prior_vel_sigma == default.smoother.prior_vel_sigma and cfg.pose_graph == default.pose_graph
+
+
+@pytest.mark.parametrize("text, message", [
+    ("frontend:\n  min_inlier: 30\n", r"rig.yaml: frontend: 'min_inlier' is not a setting of FrontendConfig"),
+    ("smoother:\n  lag_s: long\n", r"rig.yaml: smoother: 'lag_s' is 'long'; write a number"),
+    ("pgo: 1\n", r"'pgo' is 1; write true or false"),
+    ("frontend:\n  min_inliers: 2.5\n", "write an integer"),
+    ("frontend:\n  min_inliers: 2\n", "min_inliers must be at least 5"),
+    ("loops:\n  rotation: images\n", "loops.rotation is 'estimate' or 'measured'"),
+    ("frontend: [1, 2]\n", "expected a mapping"),
+    ("frontend:\n  ransac_px: [1\n", "not valid YAML"),
+])
+def test_a_bad_config_file_is_a_one_line_error_naming_the_setting(tmp_path, text, message):
+    path = tmp_path / "rig.yaml"
+    path.write_text(text)
+    with pytest.raises(MarvoError, match=message) as err:
+        read_config(path)
+    assert "\n" not in str(err.value)
+
+
+def test_a_run_takes_its_settings_from_the_file_under_its_flags_and_records_them(tmp_path):
+    seq = write_dive(tmp_path / "seq", seconds=2.0)
+    path = tmp_path / "rig.yaml"
+    path.write_text("matcher: sift\npressure: false\nfrontend:\n  kf_max_interval_s: 0.3\n")
+    assert main(["run", str(seq), "--out", str(tmp_path / "out"), "--config", str(path), "--matcher", "orb"]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["matcher"] == "orb" and summary["config"]["matcher"] == "orb"  # the flag over the file
+    assert summary["pressure"] is False and summary["config"]["pressure"] is False
+    assert summary["config"]["frontend"]["kf_max_interval_s"] == 0.3
+    # a keyframe at least every 0.3 s instead of every 1 s (the defaults give 3 keyframes, 1 s apart, here)
+    t_kf, _, _ = read_tum(tmp_path / "out" / "keyframes.tum")
+    assert summary["keyframes"] >= 6 and np.diff(t_kf).max() < 0.45
+    assert config_to_dict(config_from_dict(summary["config"], "summary")) == summary["config"]
