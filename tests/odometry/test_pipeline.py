@@ -163,7 +163,7 @@ def test_learned_front_end_tracks_a_dive_end_to_end_and_skips_frames(tmp_path):
     # frames were skipped, and every frame still has a pose and a state
     assert 10 <= summary["matched_frames"] < 55
     assert sum(summary["tracking"].values()) == 60
-    assert {"read", "match", "two_view", "backend", "loops_pgo_and_outputs"} <= set(summary["cost_ms_per_frame"])
+    assert {"read", "match", "two_view", "backend", "loops_and_pgo", "outputs"} <= set(summary["cost_ms_per_frame"])
 
 
 def test_learned_weights_that_do_not_load_stop_the_run_before_any_frame(tmp_path, capsys, monkeypatch):

@@ -138,11 +138,15 @@ class GyroRotation:
     """Body rotation since a reset time from bias-corrected gyro samples (zero-order hold), advanced per frame."""
 
     def __init__(self, imu: np.ndarray):
-        self.t = imu[:, 0] * 1e-9
-        self.w = imu[:, 1:4]
+        self.update(imu)
         self.R = np.eye(3)
         self.time = None
         self.bias = np.zeros(3)
+
+    def update(self, imu: np.ndarray) -> None:
+        """Take the IMU log as it stands now (a live log grows between frames)."""
+        self.t = imu[:, 0] * 1e-9
+        self.w = imu[:, 1:4]
 
     def reset(self, t: float, gyro_bias: np.ndarray) -> None:
         self.R = np.eye(3)

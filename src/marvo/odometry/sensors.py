@@ -43,8 +43,11 @@ def imu_noise(seq) -> ImuNoise | None:
     """IMU noise model from imu0/sensor.yaml, or None when the sequence has no usable IMU."""
     if seq.imu is None or len(seq.imu) < 10:
         return None
-    p = seq.imu_params
-    where = f"{seq.root}/imu0/sensor.yaml"
+    return imu_noise_from_params(seq.imu_params, f"{seq.root}/imu0/sensor.yaml")
+
+
+def imu_noise_from_params(p: dict | None, where: str = "imu0/sensor.yaml") -> ImuNoise:
+    """The ``ImuNoise`` of IMU parameters (``io.calibration.read_imu_yaml``'s dict), checked."""
     if not p:
         raise MarvoError(f"{where}: the IMU log has no calibration; add the noise densities, random walks and rate_hz")
     noise = ImuNoise(gyro_noise=float(p["gyroscope_noise_density"]), gyro_walk=float(p["gyroscope_random_walk"]),
@@ -103,12 +106,19 @@ class DepthSensor:
 
 def depth_sensor(seq, cfg: DepthConfig | None = None) -> DepthSensor | None:
     """The depth stream from pressure0, or None when the sequence has none."""
-    cfg = cfg or DepthConfig()
     d = seq.depth_from_pressure() if seq.pressure is not None else None
     if d is None or len(d) < 3:
         return None
-    p = seq.pressure_params
-    t, depth = d[:, 0] * 1e-9, d[:, 1]
+    return depth_from_readings(d[:, 0], d[:, 1], seq.pressure_params, cfg)
+
+
+def depth_from_readings(t_ns: np.ndarray, depth: np.ndarray, params: dict, cfg: DepthConfig | None = None) -> DepthSensor:
+    """A ``DepthSensor`` from depth readings (m below the surface) at ``t_ns`` and the sensor's parameters
+    (``noise_pa``, ``water_density_kg_m3``, ``gravity_m_s2``, ``T_BS``). Spikes are flagged against a running
+    median centred on each reading (the last readings of a live log see only their past)."""
+    cfg = cfg or DepthConfig()
+    p = params
+    t, depth = np.asarray(t_ns, dtype=np.float64) * 1e-9, np.asarray(depth, dtype=np.float64)
     sigma = float(p["noise_pa"]) / (float(p["water_density_kg_m3"]) * float(p["gravity_m_s2"]))
     rate = (len(t) - 1) / max(t[-1] - t[0], 1e-9)
     med = median_filter(depth, size=max(5, int(rate) | 1), mode="nearest")
