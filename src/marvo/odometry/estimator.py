@@ -110,12 +110,15 @@ class OdometryResult:
 
 
 class _Stream:
-    """A sensor log that grows by appends; ``array()`` is the (N, 1 + C) table of t_ns and values."""
+    """A sensor log that grows by appends into a buffer that doubles (amortised O(1) per sample, so an hour
+    of 200 Hz IMU costs no copy per frame); ``array()`` is the (N, 1 + C) table of t_ns and values, in time
+    order."""
 
     def __init__(self, columns: int):
         self.columns = columns
-        self.chunks: list[np.ndarray] = []
-        self._array = np.zeros((0, 1 + columns))
+        self._buf = np.zeros((1024, 1 + columns))
+        self._n = 0
+        self._sorted = True
         self.version = 0
 
     def add(self, t_ns, *values) -> None:
@@ -124,21 +127,28 @@ class _Stream:
         block = np.column_stack([t, *cols])
         if block.shape[1] != 1 + self.columns:
             raise MarvoError(f"a sensor sample needs {self.columns} values after its time, got {block.shape[1] - 1}")
-        if len(block):
-            self.chunks.append(block)
-            self.version += 1
+        if not len(block):
+            return
+        need = self._n + len(block)
+        if need > len(self._buf):
+            grown = np.zeros((max(need, 2 * len(self._buf)), 1 + self.columns))
+            grown[:self._n] = self._buf[:self._n]
+            self._buf = grown
+        if self._n and block[0, 0] < self._buf[self._n - 1, 0] or np.any(np.diff(block[:, 0]) < 0):
+            self._sorted = False
+        self._buf[self._n:need] = block
+        self._n = need
+        self.version += 1
 
     def array(self) -> np.ndarray:
-        if self.chunks:
-            parts = [self._array, *self.chunks]
-            merged = np.concatenate(parts)
-            if len(merged) > 1 and np.any(np.diff(merged[:, 0]) < 0):
-                merged = merged[np.argsort(merged[:, 0], kind="stable")]
-            self._array, self.chunks = merged, []
-        return self._array
+        if not self._sorted:
+            view = self._buf[:self._n]
+            view[:] = view[np.argsort(view[:, 0], kind="stable")]
+            self._sorted = True
+        return self._buf[:self._n]
 
     def __len__(self) -> int:
-        return len(self._array) + sum(len(c) for c in self.chunks)
+        return self._n
 
 
 class Odometry:
