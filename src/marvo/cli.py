@@ -155,7 +155,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--config", default=None, metavar="FILE.yaml",
                    help="odometry settings overriding the defaults (any subset of marvo config show); "
                         "the flags above override the file")
-    _handler(s, "marvo.odometry.pipeline:run_command")
+    _handler(s, "marvo.commands.run:run_command")
 
     # eval
     config = cmd.add_parser("config", help="the odometry's settings").add_subparsers(dest="config_command", metavar="ACTION")

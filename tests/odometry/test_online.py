@@ -8,7 +8,7 @@ from marvo.eval.trajectory import evaluate
 from marvo.io.sequence import Sequence
 from marvo.odometry.config import OdometryConfig
 from marvo.odometry.estimator import Odometry
-from marvo.odometry.pipeline import run_sequence
+from marvo.eval.report import run_with_report as run_sequence  # the run and its evaluation
 from marvo.odometry.sensors import imu_noise
 
 from odometry.planar_dive import write_dive

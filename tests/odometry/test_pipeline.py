@@ -8,7 +8,7 @@ import torch
 
 from marvo.cli import main
 from marvo.io.trajectory import read_tum
-from marvo.odometry.pipeline import run_sequence
+from marvo.eval.report import run_with_report as run_sequence  # the run and its evaluation
 
 from odometry.planar_dive import write_dive
 

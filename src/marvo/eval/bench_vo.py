@@ -64,12 +64,12 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
     """Every method on one dive: one row per method with its metrics and runtime."""
     from marvo.eval.orb_vo import run_orb_vo
     from marvo.eval.trajectory import evaluate_files
-    from marvo.odometry.pipeline import run_sequence
+    from marvo.eval.report import run_with_report
 
     rows = []
     for name, kwargs in _marvo_variants(quick):
         out = work / name.replace(" ", "_")
-        s = run_sequence(seq, out, progress=False, **kwargs)
+        s = run_with_report(seq, out, progress=False, **kwargs)
         try:
             sim3 = evaluate_files(out / "trajectory.tum", seq, "sim3")
         except MarvoError as err:

@@ -22,7 +22,7 @@ log = logging.getLogger("marvo.demo")
 
 
 def run_demo(out: str = "demo_out", seconds: float = 20.0, seed: int = 0) -> int:
-    from marvo.odometry.pipeline import run_sequence
+    from marvo.eval.report import run_with_report
     from marvo.sim.contact_sheet import write_contact_sheet
     from marvo.sim.dive import synth_dive
 
@@ -44,7 +44,7 @@ def run_demo(out: str = "demo_out", seconds: float = 20.0, seed: int = 0) -> int
 
     print(f"[3/3] odometry (matcher, IMU, pressure, loop closures, pose-graph optimisation) -> {run_dir}")
     t0 = time.perf_counter()
-    summary = run_sequence(str(seq_dir), str(run_dir))
+    summary = run_with_report(str(seq_dir), str(run_dir))
     timings["odometry_s"] = time.perf_counter() - t0
 
     report = root / "report.md"

@@ -62,6 +62,23 @@ def plot_run(out: Path, est_t, est_T, gt_t=None, gt_T=None) -> list[str]:
     return files
 
 
+def run_report(out: Path, seq, frame_t, frame_T, viz: bool = False) -> dict:
+    """What a run's summary gets from evaluation (``run_sequence(report=run_report)``): ``metrics`` (and
+    metrics.json, plots) when ``seq`` has ground truth, else ``plots`` when ``viz``."""
+    if seq.groundtruth is not None:
+        return {"metrics": write_run_report(out, seq)}
+    if viz:
+        return {"plots": plot_run(out, frame_t, frame_T)}
+    return {}
+
+
+def run_with_report(sequence_path, out_dir, **kwargs) -> dict:
+    """``run_sequence`` with its evaluation: the summary holds ``metrics`` when the sequence has ground truth."""
+    from marvo.odometry.pipeline import run_sequence
+
+    return run_sequence(sequence_path, out_dir, report=run_report, **kwargs)
+
+
 def write_run_report(out: Path, seq) -> dict:
     """metrics.json (SE(3) and Sim(3)) and plots for a finished run folder with ground truth in ``seq``."""
     out = Path(out)

@@ -29,10 +29,11 @@ log = logging.getLogger("marvo.odometry")
 
 def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = None, use_pressure: bool | None = None,
                  use_pgo: bool | None = None, viz: bool = False, progress: bool = True, calibration=(),
-                 time_offset_s: float | None = None, config: OdometryConfig | None = None) -> dict:
+                 time_offset_s: float | None = None, config: OdometryConfig | None = None, report=None) -> dict:
     """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
 
-    ``config`` holds every tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure``
+    ``report(out, seq, frame_t, frame_T, viz) -> dict`` (``eval.report.run_report``: metrics against ground
+    truth, plots) adds to the summary; the odometry itself writes no evaluation. ``config`` holds every tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure``
     and ``use_pgo`` override its ``matcher``, ``imu``, ``pressure`` and ``pgo`` when given.
 
     ``calibration``: files that replace the sequence's own camera or IMU calibration (Kalibr camchain or
@@ -58,7 +59,7 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = No
         with Sequence.open(sequence_path) as seq:
             apply_calibration(seq, calibration, time_offset_s)
             matcher_obj = load_matcher(cfg.matcher or None, cfg.learned)
-            summary = _run(seq, sequence_path, out, cfg, matcher_obj, viz, progress)
+            summary = _run(seq, sequence_path, out, cfg, matcher_obj, viz, progress, report)
     except BaseException:
         if created and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed run leaves no empty folder behind
@@ -107,7 +108,7 @@ RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "pose_graph.g2o", "pose_graph_
                "log.jsonl", "summary.json", "metrics.json", "top_view.png", "depth.png", "error.png")
 
 
-def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_obj, viz, progress) -> dict:
+def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_obj, viz, progress, report) -> dict:
     """``run_sequence``'s loop: the sequence-level sensor checks, then the logs and the frames fed to
     ``Odometry``, then the reports."""
     K, T_bs, width, height = camera_calibration(seq)
@@ -173,18 +174,12 @@ def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_o
                          "distortion": [float(v) for v in seq.cam0.distortion] if odo.lens is not None else [],
                          "time_offset_s": odo.offset_ns * 1e-9}
     summary["config"] = config_to_dict(cfg)
-    if seq.groundtruth is not None:
-        from marvo.eval.report import write_run_report  # eval sits above odometry: imported only here, at the end
-
+    if report is not None:
         try:
-            summary["metrics"] = write_run_report(out, seq)
+            summary.update(report(out, seq, result.frame_t, result.frame_T, viz))
         except MarvoError as err:
             # e.g. a 1-frame sequence, or ground truth that does not overlap the frames: the run stands
             faults.warn("no_metrics", "no metrics.json: %s", err)
-    elif viz:
-        from marvo.eval.report import plot_run
-
-        summary["plots"] = plot_run(out, result.frame_t, result.frame_T)
     summary["faults"] = faults.counts
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
@@ -201,24 +196,3 @@ def write_outputs(out: Path, result, cfg: OdometryConfig) -> None:
     write_poses_tum(out / "trajectory.tum", result.frame_t, result.frame_T, frame_ns)
     write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, frame_ns[np.asarray(result.kf_frames, int)])
     write_jsonl(out / "log.jsonl", result.log_rows)
-
-
-def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False,
-                calibration=(), time_offset=None, config=None) -> int:
-    """CLI handler of ``marvo run``: ``--config`` settings, with the flags given on the command line over them."""
-    from marvo.odometry.config import read_config
-
-    logging.basicConfig(level=logging.INFO, format="marvo: %(levelname)s: %(message)s")
-    cfg = read_config(config) if config is not None else None
-    summary = run_sequence(sequence, out, matcher=matcher, use_imu=False if no_imu else None,
-                           use_pressure=False if no_pressure else None, use_pgo=False if no_pgo else None, viz=viz,
-                           calibration=calibration or (), time_offset_s=time_offset, config=cfg)
-    msg = (f"{summary['frames']} frames, {summary['keyframes']} keyframes, {summary['loops']} loops, "
-           f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")
-    if "metrics" in summary:
-        m = summary["metrics"]
-        from marvo.eval.trajectory import format_metrics
-
-        msg += f"; {format_metrics(m)}"
-    print(f"marvo run: {msg}; outputs in {out}")
-    return 0
