@@ -20,6 +20,7 @@ demo: setup
 	$(BIN)/marvo demo --out demo_out
 
 test: setup
+	$(BIN)/ruff check src tests
 	$(BIN)/python -m pytest -n 2 tests
 
 clean:

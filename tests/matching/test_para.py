@@ -6,7 +6,6 @@ import torch
 from marvo.matching.para import PARA
 from marvo.matching.presets import build_config
 from marvo.matching.training import MatcherTraining, pair_to_batch
-from marvo.physics.formation import simplified_formation
 
 
 def _logit(p):

@@ -5,7 +5,7 @@ import pytest
 from pgo_testdata import DATA, chain_graph, graph3d
 from marvo.cli import main
 from marvo.errors import MarvoError
-from marvo.io.posegraph import PoseGraph3D, read_pose_graph, write_g2o
+from marvo.io.posegraph import PoseGraph3D, read_pose_graph
 from marvo.pgo import solvers
 from marvo.pgo.optimize import optimize_3d, optimize_pose_graph_2d, optimize_pose_graph_3d
 from marvo.pgo.policy import load_policy, rl_refine_rotations

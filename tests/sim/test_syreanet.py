@@ -1,5 +1,4 @@
 """marvo synth underwater: real RGB-D frames in, underwater frames and water fields out; every bad input."""
-import shutil
 from pathlib import Path
 
 import cv2

@@ -13,7 +13,6 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from marvo.geometry import rotation_angle_deg
 from marvo.geometry.two_view import rotation_from_matches, sampson_px, select_two_view_model, translation_given_rotation
 from marvo.matching.refine import refine_matches_subpixel
 from marvo.odometry.preprocess import contrast_normalise
