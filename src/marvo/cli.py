@@ -152,6 +152,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--time-offset", type=float, default=None, metavar="S",
                    help="camera-IMU time offset in seconds, Kalibr's timeshift_cam_imu (t_imu = t_cam + S); "
                         "default: the calibration's, else 0")
+    s.add_argument("--weights", default=None, metavar="PATH",
+                   help="weights for the learned matcher (marvo train matcher's export) instead of the shipped ones")
     s.add_argument("--config", default=None, metavar="FILE.yaml",
                    help="odometry settings overriding the defaults (any subset of marvo config show); "
                         "the flags above override the file")

@@ -278,3 +278,14 @@ def test_marvo_run_into_a_log_writes_a_few_progress_lines_not_one_per_frame(tmp_
     err = capsys.readouterr().err  # not a terminal: tqdm's mininterval applies
     bars = [seg for seg in err.replace("\r", "\n").splitlines() if seg.startswith("marvo run:") and "frame" in seg]
     assert 1 <= len(bars) <= 4, bars  # 30 frames; before the postfix stopped forcing a refresh: one per frame
+
+
+def test_own_weights_that_are_missing_or_for_orb_are_refused_before_any_frame(tmp_path, capsys):
+    seq = write_dive(tmp_path / "seq", seconds=0.3)
+    missing = tmp_path / "mine.pt"
+    assert main(["run", str(seq), "--out", str(tmp_path / "a"), "--matcher", "marvo", "--weights", str(missing)]) != 0
+    err = capsys.readouterr().err
+    assert "mine.pt" in err and "--matcher orb" in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert main(["run", str(seq), "--out", str(tmp_path / "b"), "--matcher", "orb", "--weights", str(missing)]) != 0
+    assert "weights are for a learned matcher" in capsys.readouterr().err
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -32,6 +32,7 @@ class LearnedFrontendConfig:
 
     max_skipped_frames: int = 3  # frames left unmatched in a row while no keyframe is due (the IMU carries them)
     max_matches: int = 400  # coarse matches refined by the fine stage per pair, the most confident per region
+    weights: str = ""  # a weights file (marvo train matcher's export) instead of the shipped ones; empty: shipped
 
 
 @dataclass

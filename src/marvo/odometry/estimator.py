@@ -55,9 +55,12 @@ def load_matcher(name: str | None, cfg: LearnedFrontendConfig | None = None):
     cfg = cfg or LearnedFrontendConfig()
     name = (name or DEFAULT_MATCHER).lower()
     if name not in LEARNED_MATCHERS:
+        if cfg.weights:
+            raise MarvoError(f"--weights {cfg.weights}: weights are for a learned matcher ({', '.join(LEARNED_MATCHERS)}), "
+                             f"not {name}")
         return get_matcher(name)
     try:
-        return get_matcher(name, encode_separately=True, max_matches=cfg.max_matches)
+        return get_matcher(name, encode_separately=True, max_matches=cfg.max_matches, weights=cfg.weights or None)
     except MarvoError as err:
         raise MarvoError(f"{err}; or run the classical front end with --matcher orb") from err
 
