@@ -115,6 +115,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="each lamp's on-axis irradiance at 1 m, relative to the daylight on the seabed (default 20)")
     s.add_argument("--daylight", type=float, default=1.0,
                    help="ambient light on the seabed as a fraction of the drawn one: 1 (default), small at depth or night")
+    s.add_argument("--compression", choices=["none", "jpeg"], default="none",
+                   help="record the frames through JPEG as a vehicle's recorder does (default none)")
+    s.add_argument("--quality", type=int, default=85, help="JPEG quality 1-100 with --compression jpeg (default 85)")
     s.add_argument("--overwrite", action="store_true", help="replace a sequence already in OUT (default: refuse)")
     _handler(s, "marvo.sim.dive:synth_dive")
     s = synth.add_parser("underwater", help="turn in-air RGB-D frames into underwater frames (SyreaNet-style)")

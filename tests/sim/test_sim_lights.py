@@ -120,3 +120,33 @@ def test_a_folder_holding_a_sequence_is_refused_unless_overwritten(tmp_path):
     synth_dive(out, seconds=0.2, seed=2, resolution=(32, 24), rate=5.0, progress=False, overwrite=True)
     frames = list((out / "mav0" / "cam0" / "data").glob("*.png"))
     assert len(frames) == 2  # 0.2 s at 5 Hz, none of the first dive's 3 left
+
+
+def test_a_jpeg_recorded_dive_is_the_same_render_through_libjpeg_with_its_fields_untouched(tmp_path):
+    """--compression jpeg: each frame is the uncompressed dive's frame encoded and decoded at --quality (an
+    independent cv2 round trip here), its 8x8 block edges show, and the water fields are the same."""
+    import cv2
+
+    from marvo.sim.dive import synth_dive
+
+    kwargs = dict(seconds=0.4, seed=2, water="7C", resolution=(96, 72), rate=5.0, progress=False)
+    synth_dive(tmp_path / "raw", **kwargs)
+    synth_dive(tmp_path / "jpg", compression="jpeg", quality=30, **kwargs)
+    assert yaml.safe_load((tmp_path / "jpg" / "dive.yaml").read_text())["arguments"]["compression"] == "jpeg"
+    assert yaml.safe_load((tmp_path / "jpg" / "dive.yaml").read_text())["arguments"]["quality"] == 30
+    frames = lambda name: sorted((tmp_path / name / "mav0" / "cam0" / "data").glob("*.png"))  # noqa: E731
+    boundary, inside = [], []
+    for raw, jpg in zip(frames("raw"), frames("jpg")):
+        bgr = cv2.imread(str(raw), cv2.IMREAD_COLOR)
+        ok, buf = cv2.imencode(".jpg", bgr, [cv2.IMWRITE_JPEG_QUALITY, 30])
+        assert np.array_equal(cv2.imread(str(jpg), cv2.IMREAD_COLOR), cv2.imdecode(buf, cv2.IMREAD_COLOR))
+        for path, store in ((jpg, boundary), (raw, inside)):
+            g = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE).astype(float)
+            step = np.abs(np.diff(g, axis=1))
+            store.append(step[:, 7::8].mean() / step[:, 3::8].mean())  # across block edges / inside blocks
+    assert np.mean(boundary) > 1.2 * np.mean(inside)
+    for a, b in zip(*(sorted((tmp_path / n / "mav0" / "water0" / "data").glob("*.npz")) for n in ("raw", "jpg"))):
+        with np.load(a) as fa, np.load(b) as fb:
+            assert all(np.array_equal(fa[k], fb[k]) for k in fa.files)
+    with pytest.raises(MarvoError, match="--quality 0"):
+        synth_dive(tmp_path / "bad", compression="jpeg", quality=0, **kwargs)

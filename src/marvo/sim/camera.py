@@ -67,3 +67,20 @@ class CameraRig:
         T[:3, :3] = axes @ _rot_xyz(*np.radians(_MISALIGNMENT_DEG))
         T[:3, 3] = lever
         return T
+
+
+#: recording formats a dive's frames may pass through (``marvo synth dive --compression``)
+COMPRESSIONS = ("none", "jpeg")
+
+
+def record(rgb: np.ndarray, compression: str = "none", quality: int = 85) -> np.ndarray:
+    """The frame as the vehicle records it: ``jpeg`` encodes and decodes it at ``quality`` (OpenCV's libjpeg,
+    4:2:0 chroma, 8x8 DCT blocks), whose quantisation erases faint texture as video and stills do."""
+    if compression == "none":
+        return rgb
+    import cv2
+
+    ok, buf = cv2.imencode(".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise RuntimeError("JPEG encoding failed")
+    return cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)

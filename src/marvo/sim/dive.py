@@ -18,7 +18,7 @@ from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
 from marvo.io.progress import progress_bar
 from marvo.io.units import parse_size
-from marvo.sim.camera import CameraRig
+from marvo.sim.camera import CameraRig, record
 from marvo.sim.imu import ImuNoise, ImuSimulator
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.render import render_view
@@ -57,22 +57,30 @@ def _seconds(t_ns: np.ndarray) -> np.ndarray:
 def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", trajectory: str = "survey",
                resolution=(640, 480), rate: float = 10.0, camera: str = "down", progress: bool = True,
                altitude: float | None = None, lights: str = "none", lamp_power: float = 20.0, daylight: float = 1.0,
-               overwrite: bool = False) -> int:
+               overwrite: bool = False, compression: str = "none", quality: int = 85) -> int:
     """Simulate a dive into the sequence folder ``out``; returns 0 (the CLI's exit code).
 
     ``altitude`` (m) replaces the drawn survey altitude; ``lights`` (``none``, ``spot``, ``pair``) fixes
     lamps to the camera with ``lamp_power`` each (``marvo.sim.lights``); ``daylight`` scales the ambient light
     on the seabed (``W`` and the veiling light it makes) before the camera meters the scene: 1 as drawn,
     small at depth or at night, where the lamps are the light. A folder that already holds a sequence is
-    refused unless ``overwrite``, which deletes it first (its old frames would stay beside the new ones)."""
+    refused unless ``overwrite``, which deletes it first (its old frames would stay beside the new ones).
+    ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), as a vehicle's recorder
+    does; the water fields stay those of the uncompressed image formation."""
+    from marvo.sim.camera import COMPRESSIONS
     from marvo.sim.lights import check_rig, light_rig
 
     lamps = light_rig(lights, float(lamp_power))
     check_rig(lamps)
     if not (np.isfinite(daylight) and 0.0 <= daylight <= 1.0) or (daylight == 0 and not lamps):
         raise MarvoError(f"--daylight {daylight}: use 0 to 1 (0 only with --lights spot or pair: nothing would light the seabed)")
+    if compression not in COMPRESSIONS:
+        raise MarvoError(f"--compression {compression!r}: use one of {', '.join(COMPRESSIONS)}")
+    if not 1 <= int(quality) <= 100 or int(quality) != quality:
+        raise MarvoError(f"--quality {quality}: a JPEG quality is an integer from 1 to 100")
     options = {"altitude": None if altitude is None else float(altitude), "lights": lights,
-               "lamp_power": float(lamp_power), "daylight": float(daylight)}
+               "lamp_power": float(lamp_power), "daylight": float(daylight), "compression": compression,
+               "quality": int(quality) if compression != "none" else None}
     with single_torch_thread():
         return _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera, progress, lamps, options,
                            overwrite)
@@ -134,7 +142,8 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
             T_WC = body_to_world(traj.state(_seconds([t_ns])))[0] @ rig.T_BS
             view = render_view(scene, T_WC, rig.K, width, height, water_params, rng=streams["image"], lamps=lamps)
             fields = {k: view[k] for k in ("beta", "B_inf", "range", "illumination", "backscatter") if k in view}
-            writer.add_frame(int(t_ns), view["rgb"], view["depth"], fields)
+            rgb = record(view["rgb"], options["compression"], options["quality"] or 85)
+            writer.add_frame(int(t_ns), rgb, view["depth"], fields)
     _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa,
                      scene, options)
     return 0
