@@ -4,12 +4,14 @@ import numpy as np
 import pytest
 
 from marvo.errors import MarvoError
-from marvo.odometry.imu import ImuNoise, preintegrate, preintegration_params, static_initialisation
+from marvo.io.calibration import ImuCalibration
+from marvo.odometry.imu import preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.smoother import KeyframeEstimate, KeyframeSmoother, SmootherConfig, VisualConstraint
 
 from odometry import synthetic as syn
 
-NOISE = ImuNoise(gyro_noise=1.7e-4, gyro_walk=2e-5, accel_noise=2e-3, accel_walk=3e-3, rate_hz=200.0, T_BS=np.eye(4))
+NOISE = ImuCalibration(gyroscope_noise_density=1.7e-4, gyroscope_random_walk=2e-5, accelerometer_noise_density=2e-3,
+                       accelerometer_random_walk=3e-3, rate_hz=200.0)
 
 
 def _stationary_imu(R_wb, bias_g=np.zeros(3), seconds=2.0):

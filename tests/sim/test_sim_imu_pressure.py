@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from marvo.sim.imu import GRAVITY_W, ImuNoise, ImuSimulator, ideal_imu
+from marvo.sim.imu import GRAVITY_W, ImuSimulator, SimulatedImu, ideal_imu
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.scene import Seafloor
 from marvo.sim.trajectory import make_trajectory
@@ -36,8 +36,9 @@ def test_noise_free_imu_integrates_back_to_ground_truth():
 
 
 def test_noise_matches_the_densities_and_biases_walk_across_chunks():
-    noise = ImuNoise()
-    sim = ImuSimulator(noise, np.random.default_rng(0))
+    part = SimulatedImu()
+    noise = part.calibration
+    sim = ImuSimulator(part, np.random.default_rng(0))
     st = TRAJ.state(np.arange(0.0, 10.0, 1.0 / noise.rate_hz))
     first, second = sim.measure(st), sim.measure(st)
     gyro, _ = ideal_imu(st)

@@ -54,8 +54,8 @@ def settings_yaml(K: np.ndarray, width: int, height: int, fps: float, rgb: bool,
     out = "\n".join(text) + "\n"
     if imu is not None:
         out += _matrix("IMU.T_b_c1", T_bc)
-        out += (f"IMU.NoiseGyro: {_real(imu.gyro_noise)}\nIMU.NoiseAcc: {_real(imu.accel_noise)}\n"
-                f"IMU.GyroWalk: {_real(imu.gyro_walk)}\nIMU.AccWalk: {_real(imu.accel_walk)}\n"
+        out += (f"IMU.NoiseGyro: {_real(imu.gyroscope_noise_density)}\nIMU.NoiseAcc: {_real(imu.accelerometer_noise_density)}\n"
+                f"IMU.GyroWalk: {_real(imu.gyroscope_random_walk)}\nIMU.AccWalk: {_real(imu.accelerometer_random_walk)}\n"
                 f"IMU.Frequency: {_real(imu.rate_hz)}\n")
     return out
 

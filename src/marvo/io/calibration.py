@@ -79,6 +79,37 @@ class CameraCalibration:
         return int(self.resolution[1])
 
 
+@dataclass(frozen=True)
+class ImuCalibration:
+    """An IMU's imu0/sensor.yaml: continuous-time noise densities and bias random walks (Kalibr/EuRoC units),
+    its rate and its pose in the body (``T_BS``, IMU to body). The one noise model of the project: the
+    odometry's preintegration and the simulator's sensor (``sim.imu.SimulatedImu``) both read it."""
+
+    gyroscope_noise_density: float  # rad/s/sqrt(Hz)
+    gyroscope_random_walk: float  # rad/s^2/sqrt(Hz)
+    accelerometer_noise_density: float  # m/s^2/sqrt(Hz)
+    accelerometer_random_walk: float  # m/s^3/sqrt(Hz)
+    rate_hz: float
+    T_BS: np.ndarray = field(default_factory=lambda: np.eye(4))
+
+    def validate(self, where: str) -> "ImuCalibration":
+        vals = [self.gyroscope_noise_density, self.gyroscope_random_walk, self.accelerometer_noise_density,
+                self.accelerometer_random_walk, self.rate_hz]
+        if not all(np.isfinite(v) and v > 0 for v in vals):
+            raise MarvoError(f"{where}: IMU noise densities, random walks and rate_hz must be positive numbers; fix imu0/sensor.yaml")
+        return self
+
+    @classmethod
+    def from_params(cls, params: dict, where: str = "imu0/sensor.yaml") -> "ImuCalibration":
+        """From ``read_imu_yaml``'s dict (the EuRoC keys), checked."""
+        return cls(**{k: float(params[k]) for k in IMU_KEYS},
+                   T_BS=np.asarray(params.get("T_BS", np.eye(4)), float)).validate(where)
+
+    def sensor_yaml(self) -> dict[str, Any]:
+        """The imu0/sensor.yaml entries (EuRoC keys)."""
+        return {**{k: getattr(self, k) for k in IMU_KEYS}, "T_BS": np.asarray(self.T_BS, float)}
+
+
 def intrinsics_to_K(fx: float, fy: float, cx: float, cy: float) -> np.ndarray:
     """The ``(3, 3)`` pinhole matrix of ``fx, fy, cx, cy``."""
     return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])

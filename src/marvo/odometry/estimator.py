@@ -21,7 +21,8 @@ from marvo.errors import MarvoError
 from marvo.io.calibration import CameraCalibration
 from marvo.odometry.config import LearnedFrontendConfig, OdometryConfig
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
-from marvo.odometry.imu import GyroRotation, ImuNoise, preintegrate, preintegration_params, static_initialisation
+from marvo.io.calibration import ImuCalibration
+from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses
 from marvo.odometry.preprocess import preprocessor_for
@@ -158,7 +159,7 @@ class Odometry:
     """The estimator of ``marvo run`` (docs/odometry.md), one measurement at a time.
 
     ``camera`` is a ``CameraCalibration`` (its ``time_offset_s`` puts frames on the IMU clock); ``imu`` an
-    ``ImuNoise`` or None; ``pressure`` the pressure sensor's parameters (``io.calibration.read_pressure_yaml``)
+    ``ImuCalibration`` or None; ``pressure`` the pressure sensor's parameters (``io.calibration.read_pressure_yaml``)
     or None. ``matcher`` is a loaded matcher (default: ``pipeline.load_matcher(config.matcher)``).
     ``image_source(frame_index)`` re-reads a frame for loop verification; without it keyframe images are kept
     JPEG-encoded in memory. ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not
@@ -166,7 +167,7 @@ class Odometry:
     """
 
     def __init__(self, config: OdometryConfig | None = None, camera: CameraCalibration | None = None,
-                 imu: ImuNoise | None = None, pressure: dict | None = None, matcher=None,
+                 imu: ImuCalibration | None = None, pressure: dict | None = None, matcher=None,
                  image_source: Callable[[int], np.ndarray] | None = None, lens=None, faults: Faults | None = None):
         if camera is None:
             raise MarvoError("Odometry needs the camera's calibration (CameraCalibration)")

@@ -11,34 +11,18 @@ import gtsam
 import numpy as np
 
 from marvo.errors import MarvoError
+from marvo.io.calibration import ImuCalibration
 
 
-@dataclass
-class ImuNoise:
-    """Continuous-time noise densities and bias random walks of imu0/sensor.yaml (Kalibr/EuRoC units)."""
-
-    gyro_noise: float  # rad/s/sqrt(Hz)
-    gyro_walk: float  # rad/s^2/sqrt(Hz)
-    accel_noise: float  # m/s^2/sqrt(Hz)
-    accel_walk: float  # m/s^3/sqrt(Hz)
-    rate_hz: float
-    T_BS: np.ndarray  # (4,4) body <- imu
-
-    def validate(self, where: str) -> None:
-        vals = [self.gyro_noise, self.gyro_walk, self.accel_noise, self.accel_walk, self.rate_hz]
-        if not all(np.isfinite(v) and v > 0 for v in vals):
-            raise MarvoError(f"{where}: IMU noise densities, random walks and rate_hz must be positive numbers; fix imu0/sensor.yaml")
-
-
-def preintegration_params(noise: ImuNoise, gravity: float = 9.81) -> gtsam.PreintegrationCombinedParams:
+def preintegration_params(noise: ImuCalibration, gravity: float = 9.81) -> gtsam.PreintegrationCombinedParams:
     """GTSAM combined-IMU parameters (z-up gravity) with the sensor's noise densities."""
     p = gtsam.PreintegrationCombinedParams.MakeSharedU(gravity)
-    p.setGyroscopeCovariance(noise.gyro_noise**2 * np.eye(3))
-    p.setAccelerometerCovariance(noise.accel_noise**2 * np.eye(3))
+    p.setGyroscopeCovariance(noise.gyroscope_noise_density**2 * np.eye(3))
+    p.setAccelerometerCovariance(noise.accelerometer_noise_density**2 * np.eye(3))
     # integration error stands for unmodelled timing jitter; small but keeps the covariance positive
     p.setIntegrationCovariance(1e-7 * np.eye(3))
-    p.setBiasOmegaCovariance(noise.gyro_walk**2 * np.eye(3))
-    p.setBiasAccCovariance(noise.accel_walk**2 * np.eye(3))
+    p.setBiasOmegaCovariance(noise.gyroscope_random_walk**2 * np.eye(3))
+    p.setBiasAccCovariance(noise.accelerometer_random_walk**2 * np.eye(3))
     if not np.allclose(noise.T_BS, np.eye(4)):
         p.setBodyPSensor(gtsam.Pose3(noise.T_BS))
     return p

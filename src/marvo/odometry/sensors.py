@@ -9,7 +9,7 @@ import numpy as np
 from scipy.ndimage import median_filter
 
 from marvo.errors import MarvoError
-from marvo.odometry.imu import ImuNoise
+from marvo.io.calibration import ImuCalibration
 
 log = logging.getLogger("marvo.odometry")
 
@@ -39,22 +39,18 @@ def lens_distortion(seq):
     return None if lens.identity else lens
 
 
-def imu_noise(seq) -> ImuNoise | None:
+def imu_noise(seq) -> ImuCalibration | None:
     """IMU noise model from imu0/sensor.yaml, or None when the sequence has no usable IMU."""
     if seq.imu is None or len(seq.imu) < 10:
         return None
     return imu_noise_from_params(seq.imu_params, f"{seq.root}/imu0/sensor.yaml")
 
 
-def imu_noise_from_params(p: dict | None, where: str = "imu0/sensor.yaml") -> ImuNoise:
-    """The ``ImuNoise`` of IMU parameters (``io.calibration.read_imu_yaml``'s dict), checked."""
+def imu_noise_from_params(p: dict | None, where: str = "imu0/sensor.yaml") -> ImuCalibration:
+    """The ``ImuCalibration`` of IMU parameters (``io.calibration.read_imu_yaml``'s dict), checked."""
     if not p:
         raise MarvoError(f"{where}: the IMU log has no calibration; add the noise densities, random walks and rate_hz")
-    noise = ImuNoise(gyro_noise=float(p["gyroscope_noise_density"]), gyro_walk=float(p["gyroscope_random_walk"]),
-                     accel_noise=float(p["accelerometer_noise_density"]), accel_walk=float(p["accelerometer_random_walk"]),
-                     rate_hz=float(p["rate_hz"]), T_BS=np.asarray(p.get("T_BS", np.eye(4)), float))
-    noise.validate(where)
-    return noise
+    return ImuCalibration.from_params(p, where)
 
 
 def imu_gaps(imu: np.ndarray, rate_hz: float, factor: float = 5.0) -> list[tuple[float, float]]:

@@ -19,7 +19,7 @@ from marvo.io.atomic import atomic_write_text
 from marvo.io.progress import progress_bar
 from marvo.io.units import parse_size
 from marvo.sim.camera import CameraRig, record
-from marvo.sim.imu import ImuNoise, ImuSimulator
+from marvo.sim.imu import ImuSimulator, SimulatedImu
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.render import render_view
 from marvo.sim.scene import Seafloor
@@ -122,7 +122,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
 
         drawn = replace(drawn, W=drawn.W * options["daylight"], B_inf=drawn.B_inf * options["daylight"])
     water_params = _metered_water(drawn, scene, traj, rig, lamps)
-    imu_noise = ImuNoise()
+    imu_noise = SimulatedImu()
     baro = PressureSensor()
     offset_pa = float(streams["pressure"].uniform(-baro.max_offset_pa, baro.max_offset_pa))
     if overwrite:
@@ -174,7 +174,7 @@ def _metered_water(water, scene: Seafloor, traj, rig: CameraRig, lamps: tuple = 
     return expose(water, float(np.median(seen)) if seen.size else NOMINAL_RANGE_M)
 
 
-def _write_inertial(writer, traj, noise: ImuNoise, rng: np.random.Generator, seconds: float) -> None:
+def _write_inertial(writer, traj, noise: SimulatedImu, rng: np.random.Generator, seconds: float) -> None:
     t_imu = sample_times_ns(seconds, noise.rate_hz)
     imu = ImuSimulator(noise, rng)
     gyro, accel, gt = [], [], []

@@ -10,31 +10,37 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marvo.io.calibration import ImuCalibration
 from marvo.sim.trajectory import TrajectoryState
 
 GRAVITY_M_S2 = 9.81
 GRAVITY_W = np.array([0.0, 0.0, -GRAVITY_M_S2])
 
 
-@dataclass(frozen=True)
-class ImuNoise:
-    """Continuous-time noise figures; defaults are EuRoC's ADIS16448 (reference/water.md)."""
+#: EuRoC's ADIS16448 (reference/water.md): the simulator's default IMU
+ADIS16448 = ImuCalibration(gyroscope_noise_density=1.6968e-4,  # rad / s / sqrt(Hz)
+                           gyroscope_random_walk=1.9393e-5,  # rad / s^2 / sqrt(Hz)
+                           accelerometer_noise_density=2.0e-3,  # m / s^2 / sqrt(Hz)
+                           accelerometer_random_walk=3.0e-3,  # m / s^3 / sqrt(Hz)
+                           rate_hz=200.0)
 
-    gyroscope_noise_density: float = 1.6968e-4      # rad / s / sqrt(Hz)
-    gyroscope_random_walk: float = 1.9393e-5        # rad / s^2 / sqrt(Hz)
-    accelerometer_noise_density: float = 2.0e-3     # m / s^2 / sqrt(Hz)
-    accelerometer_random_walk: float = 3.0e-3       # m / s^3 / sqrt(Hz)
-    rate_hz: float = 200.0
-    initial_gyro_bias_std: float = 2.0e-3           # rad / s, turn-on bias spread
-    initial_accel_bias_std: float = 2.0e-2          # m / s^2
+
+@dataclass(frozen=True)
+class SimulatedImu:
+    """A simulated IMU part: its calibration (the noise model the odometry is given, written to
+    imu0/sensor.yaml) and the turn-on bias spread it is drawn with."""
+
+    calibration: ImuCalibration = ADIS16448
+    initial_gyro_bias_std: float = 2.0e-3  # rad / s, turn-on bias spread
+    initial_accel_bias_std: float = 2.0e-2  # m / s^2
+
+    @property
+    def rate_hz(self) -> float:
+        return self.calibration.rate_hz
 
     def sensor_yaml(self) -> dict:
         """The imu0/sensor.yaml entries (EuRoC keys)."""
-        return {"gyroscope_noise_density": self.gyroscope_noise_density,
-                "gyroscope_random_walk": self.gyroscope_random_walk,
-                "accelerometer_noise_density": self.accelerometer_noise_density,
-                "accelerometer_random_walk": self.accelerometer_random_walk,
-                "rate_hz": self.rate_hz, "T_BS": np.eye(4)}
+        return self.calibration.sensor_yaml()
 
 
 def ideal_imu(state: TrajectoryState) -> tuple[np.ndarray, np.ndarray]:
@@ -46,11 +52,12 @@ def ideal_imu(state: TrajectoryState) -> tuple[np.ndarray, np.ndarray]:
 class ImuSimulator:
     """Adds noise to ideal readings, chunk by chunk, carrying the bias random walks across chunks."""
 
-    def __init__(self, noise: ImuNoise, rng: np.random.Generator):
-        self.noise = noise
+    def __init__(self, part: SimulatedImu, rng: np.random.Generator):
+        self.part = part
+        self.noise = part.calibration
         self.rng = rng
-        self.gyro_bias = rng.normal(0.0, noise.initial_gyro_bias_std, 3)
-        self.accel_bias = rng.normal(0.0, noise.initial_accel_bias_std, 3)
+        self.gyro_bias = rng.normal(0.0, part.initial_gyro_bias_std, 3)
+        self.accel_bias = rng.normal(0.0, part.initial_accel_bias_std, 3)
 
     def measure(self, state: TrajectoryState) -> dict[str, np.ndarray]:
         """Noisy ``gyro``, ``accel`` ``(N, 3)`` and the biases ``bg``, ``ba`` ``(N, 3)`` in force at each sample."""
