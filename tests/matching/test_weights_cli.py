@@ -120,6 +120,23 @@ def test_match_cli_pair_list(image_pair, tmp_path):
     assert len(first["keypoints0"]) > 20 and len(second["keypoints0"]) == 0
 
 
+def test_match_cli_pair_list_checks_every_image_first_and_clears_an_earlier_runs_outputs(image_pair, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    for name in ("0.npz", "1.npz", "7.npz", "7.png", "notes.txt"):
+        (out / name).write_text("from an earlier run")
+    lst = image_pair / "pairs2.txt"
+    lst.write_text("a.png b.png\nb.png missing.png\n")
+    assert main(["match", "--pairs", str(lst), "--out", str(out), "--matcher", "sift"]) == 2
+    err = capsys.readouterr().err
+    assert "pairs2.txt:2:" in err and "missing.png is not a file" in err
+    assert (out / "0.npz").read_text() == "from an earlier run"  # nothing was matched or removed
+    lst.write_text("a.png b.png\n")
+    assert main(["match", "--pairs", str(lst), "--out", str(out), "--matcher", "sift"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["0.npz", "notes.txt"]
+    assert len(np.load(out / "0.npz")["keypoints0"]) > 20
+
+
 def test_match_cli_bad_input_exits_2(image_pair, tmp_path, capsys):
     assert main(["match", str(image_pair / "nope.png"), str(image_pair / "a.png"), "--out", str(tmp_path / "x.npz"),
                  "--matcher", "orb"]) == 2

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 
 from marvo.errors import MarvoError
-from marvo.io.atomic import atomic_save_npz
+from marvo.io.atomic import atomic_save_npz, writable_dir
 from marvo.io.progress import progress_bar
 from marvo.matching.registry import get_matcher
 
@@ -26,7 +26,8 @@ def read_image(path: str | Path) -> np.ndarray:
 
 
 def read_pair_list(path: str | Path) -> list[tuple[Path, Path]]:
-    """Lines ``img0 img1`` (relative paths are relative to the list's folder); blank and # lines skipped."""
+    """Lines ``img0 img1`` (relative paths are relative to the list's folder); blank and # lines skipped. Every
+    image must exist: a missing one is an error naming its line, before any pair is matched."""
     path = Path(path)
     if not path.is_file():
         raise MarvoError(f"{path}: no such pair list; write lines 'img0 img1'")
@@ -37,7 +38,12 @@ def read_pair_list(path: str | Path) -> list[tuple[Path, Path]]:
         parts = line.split()
         if len(parts) != 2:
             raise MarvoError(f"{path}:{n}: expected 'img0 img1', got {line.strip()!r}; fix the line")
-        pairs.append(tuple(p if Path(p).is_absolute() else path.parent / p for p in map(Path, parts)))
+        pair = tuple(p if Path(p).is_absolute() else path.parent / p for p in map(Path, parts))
+        for image in pair:
+            if not image.is_file():
+                raise MarvoError(f"{path}:{n}: {image} is not a file; fix the line (relative paths are relative "
+                                 f"to the list's folder)")
+        pairs.append(pair)
     if not pairs:
         raise MarvoError(f"{path}: no pairs in the list; write lines 'img0 img1'")
     return pairs
@@ -69,7 +75,12 @@ def match_command(image0=None, image1=None, pairs=None, out=None, matcher=None, 
     out_dir = Path(out)
     if out_dir.suffix == ".npz":
         raise MarvoError(f"--out {out}: with --pairs, --out is a folder (DIR/<line index>.npz)")
+    writable_dir(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    # an earlier run's <index>.npz/.png would read as this run's (a shorter list, or a pair that fails)
+    for old in out_dir.iterdir():
+        if old.suffix in (".npz", ".png") and old.stem.isdigit():
+            old.unlink()
     for i, (p0, p1) in enumerate(progress_bar(listed, desc=f"match ({m.name})", unit="pair")):
         result = m.match(read_image(p0), read_image(p1))
         save_matches(out_dir / f"{i}.npz", result)
