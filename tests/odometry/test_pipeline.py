@@ -289,3 +289,25 @@ def test_own_weights_that_are_missing_or_for_orb_are_refused_before_any_frame(tm
     assert main(["run", str(seq), "--out", str(tmp_path / "b"), "--matcher", "orb", "--weights", str(missing)]) != 0
     assert "weights are for a learned matcher" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_an_interrupted_run_keeps_the_trajectory_of_the_frames_so_far(tmp_path, monkeypatch, capsys):
+    """Ctrl-C at frame 40 of 70: the CLI exits 130, and the run folder holds poses for the 40 frames read
+    (no loop search), a summary saying where it stopped, and metrics for that stretch."""
+    from marvo.io.sequence import Sequence
+
+    seq = write_dive(tmp_path / "seq", seconds=7.0)
+    real_image = Sequence.image
+
+    def image(self, i, mode="native"):
+        if i == 40:
+            raise KeyboardInterrupt
+        return real_image(self, i, mode)
+
+    monkeypatch.setattr(Sequence, "image", image)
+    assert main(["run", str(seq), "--out", str(tmp_path / "out"), "--matcher", "orb"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    t, xyz, _ = read_tum(tmp_path / "out" / "trajectory.tum")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert len(t) == summary["interrupted_at_frame"] == 41 and summary["config"]["pgo"] is False
+    assert summary["metrics"]["poses"] == 41 and np.all(np.isfinite(xyz))

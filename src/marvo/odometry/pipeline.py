@@ -152,15 +152,25 @@ def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_o
 
     bar = progress_bar(total=n_frames, desc="marvo run", unit="frame", disable=not progress, dynamic_ncols=True)
     t_wall = time.perf_counter()
-    for i, t_ns in enumerate(seq.timestamps_ns):
-        est = odo.step(frame=(int(t_ns), lambda i=i: seq.image(i)))
-        elapsed = time.perf_counter() - t_wall
-        # refresh=False: the bar redraws at its own mininterval (one line per 10 s in a log file)
-        bar.set_postfix(rtf=f"{(times[i] - times[0]) / max(elapsed, 1e-9):.2f}", kf=est.keyframe + 1,
-                        state=est.state, refresh=False)
-        bar.update(1)
+    interrupted = None
+    try:
+        for i, t_ns in enumerate(seq.timestamps_ns):
+            est = odo.step(frame=(int(t_ns), lambda i=i: seq.image(i)))
+            elapsed = time.perf_counter() - t_wall
+            # refresh=False: the bar redraws at its own mininterval (one line per 10 s in a log file)
+            bar.set_postfix(rtf=f"{(times[i] - times[0]) / max(elapsed, 1e-9):.2f}", kf=est.keyframe + 1,
+                            state=est.state, refresh=False)
+            bar.update(1)
+    except KeyboardInterrupt:
+        # an interrupted run keeps its work: the frames so far get poses and the reports are written (without
+        # loop closures, which would keep the user waiting), then the interrupt goes on to the caller
+        interrupted = len(odo.frame_t)
+        odo.cfg = replace(odo.cfg, pgo=False)
+        log.warning("interrupted at frame %d of %d: writing the trajectory of the frames so far", interrupted, n_frames)
     bar.close()
     if odo.k < 0:
+        if interrupted is not None:
+            raise KeyboardInterrupt
         raise MarvoError(f"{sequence_path}: no camera frame could be read; check cam0/data/")
     result = odo.finish()
     t_out = time.perf_counter()
@@ -173,7 +183,7 @@ def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_o
     summary["camera"] = {"distortion_model": seq.cam0.distortion_model if odo.lens is not None else "none",
                          "distortion": [float(v) for v in seq.cam0.distortion] if odo.lens is not None else [],
                          "time_offset_s": odo.offset_ns * 1e-9}
-    summary["config"] = config_to_dict(cfg)
+    summary["config"] = config_to_dict(odo.cfg)  # as it ran: an interrupt switches the loop search off
     if report is not None:
         try:
             summary.update(report(out, seq, result.frame_t, result.frame_T, viz))
@@ -181,7 +191,11 @@ def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_o
             # e.g. a 1-frame sequence, or ground truth that does not overlap the frames: the run stands
             faults.warn("no_metrics", "no metrics.json: %s", err)
     summary["faults"] = faults.counts
+    if interrupted is not None:
+        summary["interrupted_at_frame"] = interrupted
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    if interrupted is not None:
+        raise KeyboardInterrupt
     return summary
 
 
