@@ -74,8 +74,6 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = No
 def apply_calibration(seq: Sequence, files=(), time_offset_s: float | None = None) -> None:
     """Replace ``seq``'s camera and IMU calibration by those in ``files`` (``io.calibration.read_calibration``),
     and its camera-IMU time offset by ``time_offset_s`` when given."""
-    from dataclasses import replace
-
     from marvo.io.calibration import MAX_TIME_OFFSET_S, read_calibration
 
     for path in files:
@@ -111,7 +109,7 @@ RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "pose_graph.g2o", "pose_graph_
 def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_obj, viz, progress, report) -> dict:
     """``run_sequence``'s loop: the sequence-level sensor checks, then the logs and the frames fed to
     ``Odometry``, then the reports."""
-    K, T_bs, width, height = camera_calibration(seq)
+    camera_calibration(seq)  # a calibration no camera has stops the run here, naming the file
     n_frames = len(seq)
     if n_frames == 0:
         raise MarvoError(f"{sequence_path}: the sequence has no camera frames; check cam0/data.csv")
