@@ -6,8 +6,8 @@ IMU and without pressure; frame-to-frame ORB VO; ORB-SLAM3 monocular and mono-in
 is installed; its vocabulary is built by ``marvo vocab`` from a separate training dive, since ORBvoc.txt
 cannot be downloaded here). Every trajectory is scored after Sim(3) alignment, as in the paper; MARVO's
 metric trajectories also after SE(3). Dives (``QUICK_DIVES``, ``FULL_DIVES``): 3 water types x
-survey/transect/loop at 320x240 and a 7C survey, 9C survey and 9C transect at the simulator's default
-640x480; ``--quick`` the same kinds of dive, 20 s each.
+survey/transect/loop at 320x240, a 7C survey, 9C survey and 9C transect at the simulator's default
+640x480, and a 7C survey recorded through JPEG at quality 50; ``--quick`` the same kinds of dive, 20 s each.
 """
 from __future__ import annotations
 
@@ -15,6 +15,7 @@ import json as jsonlib
 import logging
 import os
 import platform
+import re
 import tempfile
 import time
 from pathlib import Path
@@ -27,24 +28,29 @@ from marvo.io.atomic import atomic_write_text, write_markdown_section
 log = logging.getLogger("marvo.eval")
 
 SECTION = "## Visual odometry"
-#: (trajectory, water, seconds, resolution); a dive's seed is its index, so the first nine keep the seeds
-#: of the earlier 320x240-only tables; every run has a 9C survey and transect and both resolutions
+#: (trajectory, water, seconds, resolution[, JPEG quality]); a dive's seed is its index, so the first nine keep
+#: the seeds of the earlier 320x240-only tables; every run has a 9C survey and transect, both resolutions, and
+#: a 7C survey recorded through JPEG at quality 50 (``synth dive --compression jpeg``), as a tether or a
+#: bandwidth-limited recorder delivers it
 FULL_DIVES = ([(traj, water, 60.0, (320, 240)) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
-              + [("survey", "7C", 60.0, (640, 480)), ("survey", "9C", 60.0, (640, 480)), ("transect", "9C", 60.0, (640, 480))])
+              + [("survey", "7C", 60.0, (640, 480)), ("survey", "9C", 60.0, (640, 480)), ("transect", "9C", 60.0, (640, 480)),
+                 ("survey", "7C", 60.0, (320, 240), 50)])
 QUICK_DIVES = [("survey", "7C", 20.0, (320, 240)), ("survey", "9C", 20.0, (320, 240)), ("transect", "9C", 20.0, (320, 240)),
-               ("survey", "7C", 20.0, (640, 480))]
+               ("survey", "7C", 20.0, (640, 480)), ("survey", "7C", 20.0, (320, 240), 50)]
 RATE_HZ = 10.0
 #: every MARVO row runs one of these front ends and is named after it
 FRONT_ENDS = ("orb", "marvo")
 
 
-def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str, resolution=(320, 240)) -> Path:
+def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str, resolution=(320, 240),
+           jpeg_quality: int | None = None) -> Path:
     try:
         from marvo.sim.dive import synth_dive
     except ImportError as err:
         raise MarvoError(f"the dive simulator (marvo.sim.dive) is not available ({err}); it generates the benchmark dives") from err
     synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=resolution,
-               rate=RATE_HZ, camera="down", progress=False)
+               rate=RATE_HZ, camera="down", progress=False, compression="jpeg" if jpeg_quality else "none",
+               quality=jpeg_quality or 85)
     return out
 
 
@@ -120,7 +126,7 @@ def _pct(r):
 def markdown_section(results: list[dict], command: str, quick: bool) -> str:
     """The BENCHMARKS.md section: mean over dives per method, then every dive."""
     methods = list(dict.fromkeys(r["method"] for d in results for r in d["rows"]))
-    sizes = sorted({d["dive"].split()[-1] for d in results if "x" in d["dive"].split()[-1]})
+    sizes = sorted({w for d in results for w in d["dive"].split() if re.fullmatch(r"\d+x\d+", w)})
     lines = [SECTION, "", f"Measured by `{command}` on {platform.node() or 'this machine'} "
              f"({time.strftime('%Y-%m-%d')}), {len(results)} generated dive(s) at {', '.join(sizes) or 'n/a'}, "
              f"{RATE_HZ:g} Hz camera, 200 Hz IMU, pressure. Each MARVO row names its front end (matcher). "
@@ -162,7 +168,7 @@ def target_lines(results: list[dict]) -> list[str]:
     out = []
     learned = next((f"MARVO ({m})" for m in FRONT_ENDS if m != "orb"), None)
     for method in [f"MARVO ({m})" for m in FRONT_ENDS]:
-        pct = [(d["dive"], _pct(row(d, method))) for d in results if "survey 7C" in d["dive"]]
+        pct = [(d["dive"], _pct(row(d, method))) for d in results if "survey 7C" in d["dive"] and "JPEG" not in d["dive"]]
         pct = [(n, p) for n, p in pct if p is not None]
         if pct:
             out.append(f"- {method}, SE(3) ATE on 7C surveys: {', '.join(f'{p:.2f} % ({n})' for n, p in pct)} "
@@ -222,10 +228,11 @@ def bench_vo(quick=False, json=None, no_write=False, benchmarks_path: str | Path
             write_vocabulary(vocabulary, build_vocabulary(desc, owners, 10, 3 if quick else 4), 10, 3 if quick else 4)
         except ImportError:
             log.warning("pyorbslam3 not installed: ORB-SLAM3 left out (pip install 'marvo[orbslam]')")
-        for n, (traj, water, seconds, size) in enumerate(dives):
-            name = f"{traj} {water} {seconds:g}s seed {n} {size[0]}x{size[1]}"
+        for n, (traj, water, seconds, size, *recording) in enumerate(dives):
+            quality = recording[0] if recording else None
+            name = f"{traj} {water} {seconds:g}s seed {n} {size[0]}x{size[1]}" + (f" JPEG q{quality}" if quality else "")
             print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
-            seq = _synth(tmp / f"dive{n}", seconds, n, water, traj, size)
+            seq = _synth(tmp / f"dive{n}", seconds, n, water, traj, size, quality)
             results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary, quick)})
     command = "marvo bench vo" + (" --quick" if quick else "")
     section = markdown_section(results, command, quick)
