@@ -54,3 +54,16 @@ def test_target_lines_read_the_targets_off_the_rows():
     assert "median 0.50, worst 0.75 over 2 dives (target <= 0.4)" in text  # 0.5/2 and 1.5/2
     res[1]["rows"][1]["ate_se3_m"] = 30.0
     assert "MISSED on 1 dive(s): survey 9C 60s seed 6 640x480." in "\n".join(target_lines(res))
+
+
+def test_a_jpeg_recorded_dive_counts_for_no_worse_than_orb_but_not_for_the_7c_survey_target():
+    res = _results()
+    res.append({"dive": "survey 7C 20s seed 4 320x240 JPEG q50",
+                "rows": [_row("MARVO (orb)", ate_se3_m=100.0, tracked=0.45), _row("MARVO (marvo)", ate_se3_m=0.8)]})
+    text = "\n".join(target_lines(res))
+    assert "JPEG" not in text.split("7C surveys:")[1].split("\n")[0]  # 2 % there would miss the 0.5 % target
+    assert "MARVO (marvo), SE(3) ATE on 7C surveys: 0.25 % (survey 7C 60s seed 3 320x240) (target <= 0.5 %): met" in text
+    assert "met on every dive" in text
+    res[-1]["rows"][1]["ate_se3_m"] = 200.0
+    assert "MISSED on 1 dive(s): survey 7C 20s seed 4 320x240 JPEG q50." in "\n".join(target_lines(res))
+    assert "320x240, 640x480" in markdown_section(res, "marvo bench vo --quick", quick=True)
