@@ -256,6 +256,13 @@ def read_imu_yaml(path: str | os.PathLike) -> dict[str, Any]:
     return params
 
 
+def pressure_to_depth(pascals, params: dict[str, Any]) -> np.ndarray:
+    """Depth below the surface (m, positive down) of pressure readings: ``(p - p_atm) / (rho g)`` with the
+    pressure sensor's ``atmospheric_pressure_pa`` (0 for a gauge sensor), ``water_density_kg_m3``, ``gravity_m_s2``."""
+    return (np.asarray(pascals, dtype=np.float64) - params["atmospheric_pressure_pa"]) / (
+        params["water_density_kg_m3"] * params["gravity_m_s2"])
+
+
 def read_pressure_yaml(path: str | os.PathLike) -> dict[str, Any]:
     """Read pressure0/sensor.yaml: p_atm [Pa], water density [kg/m^3], g [m/s^2], noise [Pa], ``T_BS``."""
     path = Path(path)

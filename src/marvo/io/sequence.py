@@ -142,9 +142,9 @@ class Sequence:
         """``(P, 2)``: ``t_ns, depth [m]`` below the surface, ``(p - p_atm) / (rho g)``; None without pressure."""
         if self.pressure is None or self.pressure_params is None:
             return None
-        p = self.pressure_params
-        depth = (self.pressure[:, 1] - p["atmospheric_pressure_pa"]) / (p["water_density_kg_m3"] * p["gravity_m_s2"])
-        return np.column_stack([self.pressure[:, 0], depth])
+        from marvo.io.calibration import pressure_to_depth
+
+        return np.column_stack([self.pressure[:, 0], pressure_to_depth(self.pressure[:, 1], self.pressure_params)])
 
     def camera_trajectory(self) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """Ground-truth camera poses in the world, TUM-style ``(t [s], xyz, quat_xyzw)`` (T_WC = T_WB T_BS)."""

@@ -11,6 +11,7 @@ import inspect
 import io
 import re
 import tokenize
+import types
 import typing
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -70,7 +71,7 @@ def config_to_dict(cfg) -> dict[str, Any]:
 def _coerce(value, hint, where: str):
     """``value`` as the field's type ``hint``, or a one-line error."""
     origin, args = typing.get_origin(hint), typing.get_args(hint)
-    if origin in (typing.Union, getattr(__import__("types"), "UnionType", None)):
+    if origin in (typing.Union, types.UnionType):
         if value is None and type(None) in args:
             return None
         inner = [a for a in args if a is not type(None)]

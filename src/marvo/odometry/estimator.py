@@ -21,7 +21,7 @@ from marvo.errors import MarvoError
 from marvo.io.calibration import CameraCalibration
 from marvo.odometry.config import LearnedFrontendConfig, OdometryConfig
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
-from marvo.io.calibration import ImuCalibration
+from marvo.io.calibration import ImuCalibration, pressure_to_depth
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses
@@ -172,7 +172,6 @@ class Odometry:
         if camera is None:
             raise MarvoError("Odometry needs the camera's calibration (CameraCalibration)")
         self.cfg = config or OdometryConfig()
-        self.camera = camera
         self.K = np.asarray(camera.K, dtype=float)
         self.T_bs = np.asarray(camera.T_BS, dtype=float)
         self.offset_ns = int(round(float(getattr(camera, "time_offset_s", 0.0)) * 1e9))
@@ -215,20 +214,15 @@ class Odometry:
         return self.imu_log.array()
 
     def _depth_sensor(self):
-        if self.pressure_params is None or len(self.pressure_log) < 3:
+        """The depth sensor as the pressure log stands now (None without pressure)."""
+        if self.pressure_params is None or len(self.pressure_log) < MIN_INIT_PRESSURE_READINGS:
             return None
         if self._depth_version != self.pressure_log.version:
             arr = self.pressure_log.array()
-            p = self.pressure_params
-            depth = (arr[:, 1] - p["atmospheric_pressure_pa"]) / (p["water_density_kg_m3"] * p["gravity_m_s2"])
-            self._depth = depth_from_readings(arr[:, 0], depth, p, self.cfg.depth)
+            self._depth = depth_from_readings(arr[:, 0], pressure_to_depth(arr[:, 1], self.pressure_params),
+                                              self.pressure_params, self.cfg.depth)
             self._depth_version = self.pressure_log.version
         return self._depth
-
-    @property
-    def depth(self):
-        """The depth sensor as the pressure log stands now (None without pressure)."""
-        return self._depth_sensor()
 
     # the one entry point ----------------------------------------------------------------------------
     def step(self, frame=None, imu=None, pressure=None) -> Estimate:

@@ -33,8 +33,9 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = No
     """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
 
     ``report(out, seq, frame_t, frame_T, viz) -> dict`` (``eval.report.run_report``: metrics against ground
-    truth, plots) adds to the summary; the odometry itself writes no evaluation. ``config`` holds every tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure``
-    and ``use_pgo`` override its ``matcher``, ``imu``, ``pressure`` and ``pgo`` when given.
+    truth, plots) adds to the summary; the odometry itself writes no evaluation. ``config`` holds every
+    tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure`` and ``use_pgo``
+    override its ``matcher``, ``imu``, ``pressure`` and ``pgo`` when given.
 
     ``calibration``: files that replace the sequence's own camera or IMU calibration (Kalibr camchain or
     imu YAML, or EuRoC sensor.yaml; ``read_calibration``). ``time_offset_s`` replaces the camera's
@@ -42,8 +43,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = No
     are stamped on that clock.
 
     Writes trajectory.tum (camera in world for every frame), keyframes.tum, pose_graph.g2o (SE(3)),
-    pose_graph_se2.g2o, log.jsonl and summary.json; with ground truth also metrics.json and plots.
-    Returns the summary dict (with ``metrics`` when ground truth exists).
+    pose_graph_se2.g2o, log.jsonl and summary.json; ``report`` adds metrics.json and plots. Returns the
+    summary dict (with what ``report`` added: ``metrics`` when ground truth exists).
     """
     # weights that do not load, or an output folder that cannot be written, stop the run before any frame
     cfg = config or OdometryConfig()
@@ -203,8 +204,7 @@ def write_outputs(out: Path, result, cfg: OdometryConfig) -> None:
 
     # the written graph holds the final estimates, so RL-PGO starts from what this run reports
     write_pose_graphs(out, build_pose_graph(result.kf_ids, result.kf_T, result.loops, cfg.pose_graph))
-    frame_ns = np.round(result.frame_t * 1e9).astype(np.int64) if result.frame_ns is None else result.frame_ns
     # the frames' own integer times, written exactly (keyframe times are frame times)
-    write_poses_tum(out / "trajectory.tum", result.frame_t, result.frame_T, frame_ns)
-    write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, frame_ns[np.asarray(result.kf_frames, int)])
+    write_poses_tum(out / "trajectory.tum", result.frame_t, result.frame_T, result.frame_ns)
+    write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, result.frame_ns[np.asarray(result.kf_frames, int)])
     write_jsonl(out / "log.jsonl", result.log_rows)

@@ -73,7 +73,7 @@ class CameraRig:
 COMPRESSIONS = ("none", "jpeg")
 
 
-def record(rgb: np.ndarray, compression: str = "none", quality: int = 85) -> np.ndarray:
+def record(rgb: np.ndarray, compression: str = "none", quality: int | None = 85) -> np.ndarray:
     """The frame as the vehicle records it: ``jpeg`` encodes and decodes it at ``quality`` (OpenCV's libjpeg,
     4:2:0 chroma, 8x8 DCT blocks), whose quantisation erases faint texture as video and stills do."""
     if compression == "none":

@@ -142,7 +142,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
             T_WC = body_to_world(traj.state(_seconds([t_ns])))[0] @ rig.T_BS
             view = render_view(scene, T_WC, rig.K, width, height, water_params, rng=streams["image"], lamps=lamps)
             fields = {k: view[k] for k in ("beta", "B_inf", "range", "illumination", "backscatter") if k in view}
-            rgb = record(view["rgb"], options["compression"], options["quality"] or 85)
+            rgb = record(view["rgb"], options["compression"], options["quality"])
             writer.add_frame(int(t_ns), rgb, view["depth"], fields)
     _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa,
                      scene, options)
