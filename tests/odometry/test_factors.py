@@ -81,7 +81,23 @@ def test_visual_residual_zero_at_truth_and_sign_sensitive(rng):
     assert np.abs(r).max() < 1e-9
     # t and -t must not be confused (the reason this is not EssentialMatrixConstraint)
     r_flip = visual_residual(Ti, Tj, np.log(np.linalg.norm(t)), rel.rotation().matrix(), -t / np.linalg.norm(t), T_bs)
-    assert np.linalg.norm(r_flip[3:]) == pytest.approx(2 * np.linalg.norm(t))
+    assert np.linalg.norm(r_flip[3:]) == pytest.approx(2.0)
+
+
+def test_visual_residual_does_not_reward_a_shorter_baseline(rng):
+    """With the log-baseline at its best value, the direction cost is the same for any length of t_ij:
+    a noisy direction must not pull the baseline towards zero (docs/odometry.md)."""
+    T_bs = _random_pose(rng, 0.2)
+    Ti = _random_pose(rng)
+    u_true = np.array([0.6, 0.0, 0.8])
+    u_noisy = so3_exp(np.array([0.0, np.radians(15.0), 0.0])) @ u_true  # a 15 deg direction error
+    costs = []
+    for length in (0.02, 0.2, 2.0):
+        Tj = Ti.compose(T_bs).compose(gtsam.Pose3(gtsam.Rot3(), length * u_true)).compose(T_bs.inverse())
+        lams = np.log(length) + np.linspace(-1.0, 1.0, 2001)
+        costs.append(min(np.sum(visual_residual(Ti, Tj, lam, np.eye(3), u_noisy, T_bs)[3:] ** 2) for lam in lams))
+    # min over s of |t/s - u|^2 is sin^2 of the angle between t and u (0.067 for 15 deg), whatever |t|
+    np.testing.assert_allclose(costs, np.sin(np.radians(15.0)) ** 2 * np.ones(3), rtol=1e-3)
 
 
 def test_factors_in_a_graph_recover_pose_from_direction_scale_and_depth():

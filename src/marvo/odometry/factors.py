@@ -2,8 +2,12 @@
 
 - ``visual_factor``: relative pose of two keyframes from an essential matrix, on (X_i, X_j, lambda_ij)
   where the metric baseline is ``s_ij = exp(lambda_ij)`` (so it stays positive). Residual
-  ``[Log(R_meas^T R_ij); t_ij - s_ij u_ij]`` on the *camera* poses ``X * T_BS``. Unlike GTSAM's
-  ``EssentialMatrixConstraint`` the sign of the translation is kept: t and -t give different errors.
+  ``[Log(R_meas^T R_ij); t_ij / s_ij - u_ij]`` on the *camera* poses ``X * T_BS``: the translation part is
+  dimensionless (about the direction error in radians), so it is the same whatever the baseline's length.
+  (``t_ij - s_ij u_ij`` in metres, as this factor first had it, costs ``|t_ij| sin(error)``: every noisy
+  direction then pulls the baseline towards zero, and the IMU's bias estimate absorbs the deceleration;
+  docs/odometry.md.) Unlike GTSAM's ``EssentialMatrixConstraint`` the sign of the translation is kept: t
+  and -t give different errors.
 - ``rotation_factor``: the same without the direction part, for pairs with too little parallax.
 - ``depth_factor``: 1-D factor on the world z of the pressure sensor (world z up, 0 at the surface).
 - ``scale_ratio_factor``: ties the log-baselines of consecutive visual factors, from points
@@ -39,29 +43,29 @@ def visual_residual(
     R_ij = Ri.T @ Rj
     t_ij = Ri.T @ (pj - pi)
     e_rot = so3_log(R_meas.T @ R_ij)
-    s = float(np.exp(log_scale))
-    e_trans = t_ij - s * u_meas
+    inv_s = float(np.exp(-log_scale))
+    e_trans = inv_s * t_ij - u_meas
     residual = np.concatenate([e_rot, e_trans])
     if not jacobians:
         return residual
     Jr_inv = right_jacobian_inverse(e_rot)
     H_ci = np.zeros((6, 6))
     H_ci[:3, :3] = -Jr_inv @ R_ij.T
-    H_ci[3:, :3] = skew(t_ij)
-    H_ci[3:, 3:] = -np.eye(3)
+    H_ci[3:, :3] = inv_s * skew(t_ij)
+    H_ci[3:, 3:] = -inv_s * np.eye(3)
     H_cj = np.zeros((6, 6))
     H_cj[:3, :3] = Jr_inv
-    H_cj[3:, 3:] = R_ij
+    H_cj[3:, 3:] = inv_s * R_ij
     # the camera pose is X * T_BS, so a body perturbation xi moves the camera by Ad(T_BS^-1) xi
     Ad = T_bs.inverse().AdjointMap()
     H_s = np.zeros((6, 1))
-    H_s[3:, 0] = -s * u_meas
+    H_s[3:, 0] = -inv_s * t_ij
     return residual, H_ci @ Ad, H_cj @ Ad, H_s
 
 
 def visual_factor(key_i: int, key_j: int, key_scale: int, R_meas: np.ndarray, u_meas: np.ndarray,
                   T_bs: gtsam.Pose3, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
-    """The MARVO visual factor on (X_i, X_j, lambda_ij); ``noise`` is 6-D (rotation rad, translation m)."""
+    """The MARVO visual factor on (X_i, X_j, lambda_ij); ``noise`` is 6-D (rotation rad, direction rad)."""
     R_meas = np.asarray(R_meas, dtype=float)
     u_meas = np.asarray(u_meas, dtype=float) / max(np.linalg.norm(u_meas), 1e-12)
 
@@ -113,17 +117,17 @@ def stationary_factor(key_i: int, key_j: int, R_meas: np.ndarray, T_bs: gtsam.Po
                       noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
     """Relative rotation plus zero translation: the camera did not move (no parallax left after rotation).
 
-    Residual ``[Log(R_meas^T R_ij); t_ij]``: the visual residual with a zero baseline.
+    Residual ``[Log(R_meas^T R_ij); t_ij]`` (metres): the visual residual with a zero direction at unit scale.
     """
     R_meas = np.asarray(R_meas, dtype=float)
-    unused_direction = np.array([0.0, 0.0, 1.0])
-    zero_baseline = -60.0  # log-scale: exp(-60) m, no baseline at all
+    no_direction = np.zeros(3)
+    unit_scale = 0.0  # log-scale: t_ij / 1 m - 0 is t_ij itself
 
     def error(this: gtsam.CustomFactor, values: gtsam.Values, H):
         Ti, Tj = values.atPose3(this.keys()[0]), values.atPose3(this.keys()[1])
         if H is None:
-            return visual_residual(Ti, Tj, zero_baseline, R_meas, unused_direction, T_bs)
-        r, H[0], H[1], _ = visual_residual(Ti, Tj, zero_baseline, R_meas, unused_direction, T_bs, jacobians=True)
+            return visual_residual(Ti, Tj, unit_scale, R_meas, no_direction, T_bs)
+        r, H[0], H[1], _ = visual_residual(Ti, Tj, unit_scale, R_meas, no_direction, T_bs, jacobians=True)
         return r
 
     return gtsam.CustomFactor(noise, [key_i, key_j], error)

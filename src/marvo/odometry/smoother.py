@@ -83,7 +83,7 @@ class SmootherConfig:
     motion_trans_sigma_per_s: float = 0.5  # m/s
     first_scale_sigma: float = 0.05  # log-units, fixes monocular scale when there is no IMU
     first_scale_sigma_with_depth: float = 2.0  # log-units: a hint only, pressure may observe the scale
-    min_baseline_m: float = 0.02  # floor for the translation sigma of the visual factor
+    min_baseline_m: float = 0.02  # floor of a visual factor's initial log-baseline (m), and of a usable no-IMU speed
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
     huber_k: float = 1.345  # Huber kernel width of the visual and depth factors (in sigmas)
     relinearize_threshold: float = 0.01  # ISAM2's relinearisation threshold
@@ -221,7 +221,8 @@ class KeyframeSmoother:
         baseline = max(baseline, self.cfg.min_baseline_m)
         key = S(self._scale_count)
         self._constraint_key[id(c)] = key
-        noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, c.sigma_rot), np.full(3, c.sigma_dir * baseline)])
+        # the factor's direction residual is dimensionless (t_ij / s_ij - u_ij): its sigma is the angle's
+        noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, c.sigma_rot), np.full(3, c.sigma_dir)])
         graph.add(visual_factor(X(c.kf_i), X(k), key, c.R_ij, c.u_ij, self.T_bs, huber(noise, self.cfg.huber_k)))
         values.insert(key, np.array([np.log(baseline)]))
         stamps[key] = t
