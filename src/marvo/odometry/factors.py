@@ -3,8 +3,9 @@
 - ``visual_factor``: relative pose of two keyframes from an essential matrix, on (X_i, X_j, lambda_ij)
   where the metric baseline is ``s_ij = exp(lambda_ij)`` (so it stays positive). Residual
   ``[Log(R_meas^T R_ij); t_ij / s_ij - u_ij]`` on the *camera* poses ``X * T_BS``: the translation part is
-  dimensionless (about the direction error in radians), so it is the same whatever the baseline's length.
-  (``t_ij - s_ij u_ij`` in metres, as this factor first had it, costs ``|t_ij| sin(error)``: every noisy
+  dimensionless (about the direction error in radians): at the best s_ij its cost does not depend on the
+  baseline's length.
+  (``t_ij - s_ij u_ij`` in metres, as this factor first had it, leaves ``|t_ij| sin(error)``: every noisy
   direction then pulls the baseline towards zero, and the IMU's bias estimate absorbs the deceleration;
   docs/odometry.md.) Unlike GTSAM's ``EssentialMatrixConstraint`` the sign of the translation is kept: t
   and -t give different errors.
