@@ -53,18 +53,19 @@ class OdometryConfig:
     pose_graph: PoseGraphConfig = field(default_factory=PoseGraphConfig)
 
 
+def _plain(value):
+    """A setting's value as a plain YAML/JSON type: tuples become lists, numpy scalars Python numbers."""
+    if isinstance(value, tuple):
+        return list(value)
+    return value.item() if hasattr(value, "item") else value
+
+
 def config_to_dict(cfg) -> dict[str, Any]:
     """The config as plain YAML/JSON types (tuples become lists)."""
     out = {}
     for f in dataclasses.fields(cfg):
         value = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(value):
-            value = config_to_dict(value)
-        elif isinstance(value, tuple):
-            value = list(value)
-        elif hasattr(value, "item"):  # numpy scalars
-            value = value.item()
-        out[f.name] = value
+        out[f.name] = config_to_dict(value) if dataclasses.is_dataclass(value) else _plain(value)
     return out
 
 
@@ -201,8 +202,7 @@ def config_yaml(cfg=None, indent: int = 0) -> str:
             out.append(f"{pad}{f.name}:" + (f"  # {doc[0]}" if doc else ""))
             out.append(config_yaml(value, indent + 1))
             continue
-        plain = list(value) if isinstance(value, tuple) else (value.item() if hasattr(value, "item") else value)
-        text = yaml.safe_dump(plain, default_flow_style=True).strip().removesuffix("...").strip()
+        text = yaml.safe_dump(_plain(value), default_flow_style=True).strip().removesuffix("...").strip()
         out.append(f"{pad}{f.name}: {text}" + (f"  # {note}" if note else ""))
     return "\n".join(out)
 

@@ -18,10 +18,9 @@ import gtsam
 import numpy as np
 
 from marvo.errors import MarvoError
-from marvo.io.calibration import CameraCalibration
+from marvo.io.calibration import CameraCalibration, ImuCalibration, pressure_to_depth
 from marvo.odometry.config import LearnedFrontendConfig, OdometryConfig
 from marvo.odometry.frontend import LOST, FrameTrack, FrontendConfig, KeyframeTracker
-from marvo.io.calibration import ImuCalibration, pressure_to_depth
 from marvo.odometry.imu import GyroRotation, preintegrate, preintegration_params, static_initialisation
 from marvo.odometry.keyframes import KeyframeLog, make_constraint
 from marvo.odometry.outputs import interpolate_poses

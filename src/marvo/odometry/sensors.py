@@ -43,14 +43,10 @@ def imu_noise(seq) -> ImuCalibration | None:
     """IMU noise model from imu0/sensor.yaml, or None when the sequence has no usable IMU."""
     if seq.imu is None or len(seq.imu) < 10:
         return None
-    return imu_noise_from_params(seq.imu_params, f"{seq.root}/imu0/sensor.yaml")
-
-
-def imu_noise_from_params(p: dict | None, where: str = "imu0/sensor.yaml") -> ImuCalibration:
-    """The ``ImuCalibration`` of IMU parameters (``io.calibration.read_imu_yaml``'s dict), checked."""
-    if not p:
+    where = f"{seq.root}/imu0/sensor.yaml"
+    if not seq.imu_params:
         raise MarvoError(f"{where}: the IMU log has no calibration; add the noise densities, random walks and rate_hz")
-    return ImuCalibration.from_params(p, where)
+    return ImuCalibration.from_params(seq.imu_params, where)
 
 
 def imu_gaps(imu: np.ndarray, rate_hz: float, factor: float = 5.0) -> list[tuple[float, float]]:

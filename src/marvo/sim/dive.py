@@ -18,7 +18,7 @@ from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
 from marvo.io.progress import progress_bar
 from marvo.io.units import parse_size
-from marvo.sim.camera import CameraRig, record
+from marvo.sim.camera import COMPRESSIONS, CameraRig, record
 from marvo.sim.imu import ImuSimulator, SimulatedImu
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.render import render_view
@@ -67,7 +67,6 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     refused unless ``overwrite``, which deletes it first (its old frames would stay beside the new ones).
     ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), as a vehicle's recorder
     does; the water fields stay those of the uncompressed image formation."""
-    from marvo.sim.camera import COMPRESSIONS
     from marvo.sim.lights import check_rig, light_rig
 
     lamps = light_rig(lights, float(lamp_power))

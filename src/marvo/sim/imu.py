@@ -53,7 +53,6 @@ class ImuSimulator:
     """Adds noise to ideal readings, chunk by chunk, carrying the bias random walks across chunks."""
 
     def __init__(self, part: SimulatedImu, rng: np.random.Generator):
-        self.part = part
         self.noise = part.calibration
         self.rng = rng
         self.gyro_bias = rng.normal(0.0, part.initial_gyro_bias_std, 3)
