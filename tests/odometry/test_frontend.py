@@ -111,3 +111,32 @@ def test_detector_free_matchers_widen_the_scale_ratio_association():
 
     assert KeyframeTracker(_Grid(), K, 640, 480).cfg.ratio_match_px == 8.0
     assert KeyframeTracker(_NoMatcher(), K, 640, 480).cfg.ratio_match_px == FrontendConfig().ratio_match_px
+
+
+def test_a_start_over_a_flat_seabed_is_not_read_as_still():
+    """3 cm of sideways motion 2.9 m over a plane (about 2.5 px of flow at f = 240 px): a homography of pure
+    rotation explains it, so without the gyro's rotation the pair looks still; with it, the parallax stays
+    and the pair is low-parallax (rotation only), not stationary."""
+    from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
+
+    Kc = np.array([[240.0, 0, 159.5], [0, 240.0, 119.5], [0, 0, 1.0]])
+    rng = np.random.default_rng(3)
+    X = np.c_[rng.uniform(-1.9, 1.9, (300, 1)), rng.uniform(-1.4, 1.4, (300, 1)), np.full((300, 1), 2.9)]
+    t = np.array([0.03, 0.0, 0.0])
+    k0, k1 = _project_with(Kc, X), _project_with(Kc, X - t)
+    cfg = FrontendConfig()
+    tr = KeyframeTracker(_NoMatcher(), Kc, 320, 240, cfg)
+    conf = np.ones(len(k0))
+    blind = tr.pose(k0, k1, conf)
+    assert blind.model == "rotation" and blind.parallax_px < cfg.stationary_parallax_px  # what the gyro fixes
+    seen = tr.pose(k0, k1, conf, R_prior=np.eye(3))
+    assert seen.model == "rotation" and seen.rotation_from_prior and seen.t is None
+    assert seen.parallax_px == pytest.approx(240.0 * 0.03 / 2.9, rel=0.05)
+    assert seen.parallax_px > cfg.stationary_parallax_px
+    still = tr.pose(k0, k0 + rng.normal(0, 0.05, k0.shape), conf, R_prior=np.eye(3))
+    assert still.parallax_px < cfg.stationary_parallax_px  # a camera that did not move still reads as still
+
+
+def _project_with(Kc, X):
+    x = X / X[:, 2:]
+    return (x @ Kc.T)[:, :2]

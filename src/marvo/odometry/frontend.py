@@ -218,6 +218,13 @@ class KeyframeTracker:
             model = "rotation"
             # too little motion for an essential matrix: a pure rotation explains the matches
             R, inl = rotation_from_matches(k0, k1, self.K, c.ransac_px * 2.0)
+            if R is not None and R_prior is not None:
+                # over a flat seabed a small translation looks like a rotation, so the fitted rotation
+                # absorbs it and leaves no parallax: a vehicle starting to move would read as still
+                # (docs/odometry.md, "A start read as still"). The fit keeps its inliers; the gyro's rotation
+                # gives the pose and the parallax
+                R, t = R_prior, None
+                rotation_from_prior = True
         if R is None or inl.sum() < c.min_inliers:
             return FrameTrack(state=LOST, num_matches=n, num_inliers=0 if inl is None else int(inl.sum()), match_ms=match_ms)
         p0, p1 = k0[inl], k1[inl]
