@@ -122,3 +122,36 @@ def test_monocular_with_scale_ratios_recovers_path_up_to_scale():
     scale = np.trace(np.diag(D) @ Sfix) / (est_c**2).sum()
     resid = gt_c - scale * est_c @ R.T
     assert np.sqrt((resid**2).sum(1).mean()) < 0.01
+
+
+def test_final_batch_joins_the_keyframes_frozen_at_different_times():
+    """A fixed-lag window freezes each keyframe when it leaves; with a wrong starting speed and noisy
+    directions the later windows revise the speed, and the frozen keyframes no longer fit the factors
+    between them. One batch over every factor must lower the total error and the keyframe errors."""
+    rng = np.random.default_rng(7)
+    imu = syn.imu_samples(0.0, 14.2)
+    t0, seconds, kf_dt = 2.0, 12.0, 0.4
+    sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3), SmootherConfig(lag_s=1.2))
+    sm.initialise(0, KeyframeEstimate(t=t0, pose=syn.body_pose(t0), velocity=syn.velocity(t0) * 0.8),
+                  z_meas=float(syn.position(t0)[2]), z_sigma=0.01)
+    times = np.arange(t0 + kf_dt, t0 + seconds + 1e-9, kf_dt)
+    frozen = {}
+    for k, t in enumerate(times, start=1):
+        t_prev = times[k - 2] if k > 1 else t0
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, t_prev, t)
+        R, u = syn.camera_relative(t_prev, t)
+        u = u + rng.normal(0.0, 0.03, 3)
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=R, u_ij=u / np.linalg.norm(u), sigma_rot=1e-3, sigma_dir=0.03)
+        sm.add_keyframe(k, float(t), pim, [c], z_meas=float(syn.position(t)[2]), z_sigma=0.01)
+        frozen = {j: np.asarray(e.pose.translation()).copy() for j, e in sm.estimates.items()}
+
+    def rmse(poses):
+        return float(np.sqrt(np.mean([np.sum((poses[j] - syn.position(sm.estimates[j].t)) ** 2) for j in poses])))
+
+    info = sm.refine()
+    assert info["final_batch"] and info["error_after"] < info["error_before"]
+    refined = {j: np.asarray(e.pose.translation()) for j, e in sm.estimates.items()}
+    assert rmse(refined) < 0.85 * rmse(frozen)  # measured: 0.097 -> 0.073 m
+    off = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3), SmootherConfig(final_batch=False))
+    assert off.refine() == {"final_batch": False}

@@ -448,8 +448,11 @@ class Odometry:
             if img is not None or t > self.kf.times[-1]:
                 self._add_keyframe(i, t, img, track)
         self._pending = self._unkeyed = None
-        t_loops = time.perf_counter()
         kf, smoother = self.kf, self.smoother
+        t_batch = time.perf_counter()
+        batch = smoother.refine()
+        self.cost_s["final_batch"] = time.perf_counter() - t_batch
+        t_loops = time.perf_counter()
         kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(self.T_bs))).matrix() for j in kf.ids])
         kf_t = np.array(kf.times)
         loops, pgo_info = [], {"method": None}
@@ -471,7 +474,7 @@ class Odometry:
         states = np.asarray(self.frame_state, dtype=object)
         summary = {
             "frames": n, "keyframes": len(kf.ids), "matcher": getattr(self.matcher, "name", self.cfg.matcher),
-            "imu": self.noise is not None, "pressure": self._depth_sensor() is not None, "pgo": pgo_info,
+            "imu": self.noise is not None, "pressure": self._depth_sensor() is not None, "pgo": pgo_info, "final_batch": batch,
             "loops": len(loops), "wall_s": wall_s, "duration_s": duration,
             "real_time_factor": duration / max(wall_s, 1e-9),
             "backend_ms_p50": float(np.percentile(backend, 50)), "backend_ms_p95": float(np.percentile(backend, 95)),

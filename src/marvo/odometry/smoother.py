@@ -88,6 +88,10 @@ class SmootherConfig:
     huber_k: float = 1.345  # Huber kernel width of the visual and depth factors (in sigmas)
     relinearize_threshold: float = 0.01  # ISAM2's relinearisation threshold
     relinearize_skip: int = 1  # every update: skipping (5) cut p50 11 -> 4 ms but broke monocular convergence
+    # keyframes leave the window frozen at their last estimates, while later windows still revise the speed:
+    # the trajectory jumped at each boundary (docs/odometry.md, "Keyframes frozen at different times");
+    final_batch: bool = True  # so at the end of the dive Levenberg-Marquardt runs over every factor the window held
+    final_batch_iterations: int = 20  # at most; 4-15 were needed on the dives measured
 
 
 class KeyframeSmoother:
@@ -108,6 +112,10 @@ class KeyframeSmoother:
         self._scale_anchored = False
         self.moving_start = False
         self._smoother = self._new_smoother()
+        # every factor and the last estimate of every variable, for the final batch (``refine``)
+        self._history = gtsam.NonlinearFactorGraph()
+        self._history_values = gtsam.Values()
+        self._scale_pairs: dict[int, tuple[int, int]] = {}  # scale key -> (X_i, X_j) of its visual factor
 
     def _new_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
         p = gtsam.ISAM2Params()
@@ -221,6 +229,7 @@ class KeyframeSmoother:
         baseline = max(baseline, self.cfg.min_baseline_m)
         key = S(self._scale_count)
         self._constraint_key[id(c)] = key
+        self._scale_pairs[key] = (X(c.kf_i), X(k))
         # the factor's direction residual is dimensionless (t_ij / s_ij - u_ij): its sigma is the angle's
         noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, c.sigma_rot), np.full(3, c.sigma_dir)])
         graph.add(visual_factor(X(c.kf_i), X(k), key, c.R_ij, c.u_ij, self.T_bs, huber(noise, self.cfg.huber_k)))
@@ -271,16 +280,53 @@ class KeyframeSmoother:
         self._smoother.update(graph, values, stamps)
         est = self._smoother.calculateEstimate()
         self.update_ms.append((time.perf_counter() - t0) * 1e3)
+        if self.cfg.final_batch:
+            self._history.push_back(graph)
+            self._history_values.insert(values)
+            self._history_values.update(est)
         self._read_back(est)
 
+    def refine(self) -> dict:
+        """One batch over the whole dive: Levenberg-Marquardt on every factor, from the last estimates.
+
+        Returns what it did (error before and after, iterations); the keyframe estimates are replaced."""
+        if not self.cfg.final_batch or self._history.size() == 0:
+            return {"final_batch": False}
+        t0 = time.perf_counter()
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(self.cfg.final_batch_iterations)
+        # each baseline's log-length starts from the poses: a window that went astray (9C water, failed
+        # updates) can leave one at -1e15, whose factor's error is then infinite
+        for key, (xi, xj) in self._scale_pairs.items():
+            if self._history_values.exists(key):
+                Ti = self._history_values.atPose3(xi).compose(self.T_bs)
+                Tj = self._history_values.atPose3(xj).compose(self.T_bs)
+                b = max(float(np.linalg.norm(Ti.between(Tj).translation())), self.cfg.min_baseline_m)
+                self._history_values.update(key, np.array([np.log(b)]))
+        before = float(self._history.error(self._history_values))
+        if not np.isfinite(before):
+            log.warning("final batch over the dive skipped: the factors' error at the last estimates is %s", before)
+            return {"final_batch": False, "error_before": before}
+        try:
+            result = gtsam.LevenbergMarquardtOptimizer(self._history, self._history_values, params)
+            values = result.optimize()
+        except RuntimeError as err:
+            log.warning("final batch over the dive failed (%s); keeping the fixed-lag estimates", err)
+            return {"final_batch": False, "error": str(err)}
+        after = float(self._history.error(values))
+        if not after < before:
+            return {"final_batch": False, "error_before": before, "error_after": after}
+        self._read_back(values)
+        return {"final_batch": True, "error_before": before, "error_after": after,
+                "iterations": int(result.iterations()), "ms": (time.perf_counter() - t0) * 1e3}
+
     def _read_back(self, est: gtsam.Values) -> None:
-        stamps = self._smoother.timestamps()
         for key in est.keys():
             sym = gtsam.Symbol(key)
             if chr(sym.chr()) != "x":
                 continue
             k = int(sym.index())
-            e = self.estimates.get(k) or KeyframeEstimate(t=float(stamps[key]), pose=est.atPose3(key))
+            e = self.estimates.get(k) or KeyframeEstimate(t=float(self._smoother.timestamps()[key]), pose=est.atPose3(key))
             e.pose = est.atPose3(key)
             if self.use_imu and est.exists(V(k)):
                 e.velocity = np.asarray(est.atVector(V(k)))
