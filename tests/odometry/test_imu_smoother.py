@@ -135,7 +135,6 @@ def test_final_batch_joins_the_keyframes_frozen_at_different_times():
     sm.initialise(0, KeyframeEstimate(t=t0, pose=syn.body_pose(t0), velocity=syn.velocity(t0) * 0.8),
                   z_meas=float(syn.position(t0)[2]), z_sigma=0.01)
     times = np.arange(t0 + kf_dt, t0 + seconds + 1e-9, kf_dt)
-    frozen = {}
     for k, t in enumerate(times, start=1):
         t_prev = times[k - 2] if k > 1 else t0
         pim = sm.new_preintegration()
@@ -144,7 +143,7 @@ def test_final_batch_joins_the_keyframes_frozen_at_different_times():
         u = u + rng.normal(0.0, 0.03, 3)
         c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=R, u_ij=u / np.linalg.norm(u), sigma_rot=1e-3, sigma_dir=0.03)
         sm.add_keyframe(k, float(t), pim, [c], z_meas=float(syn.position(t)[2]), z_sigma=0.01)
-        frozen = {j: np.asarray(e.pose.translation()).copy() for j, e in sm.estimates.items()}
+    frozen = {j: np.asarray(e.pose.translation()).copy() for j, e in sm.estimates.items()}
 
     def rmse(poses):
         return float(np.sqrt(np.mean([np.sum((poses[j] - syn.position(sm.estimates[j].t)) ** 2) for j in poses])))

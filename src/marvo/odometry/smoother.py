@@ -223,30 +223,31 @@ class KeyframeSmoother:
             noise = huber(gtsam.noiseModel.Isotropic.Sigma(3, c.sigma_rot), self.cfg.huber_k)
             graph.add(rotation_factor(X(c.kf_i), X(k), c.R_ij, self.T_bs, noise))
             return
-        Tci = self.estimates[c.kf_i].pose.compose(self.T_bs)
-        Tcj = guess.compose(self.T_bs)
-        baseline = float(np.linalg.norm(Tci.between(Tcj).translation()))
-        baseline = max(baseline, self.cfg.min_baseline_m)
         key = S(self._scale_count)
         self._constraint_key[id(c)] = key
         self._scale_pairs[key] = (X(c.kf_i), X(k))
         # the factor's direction residual is dimensionless (t_ij / s_ij - u_ij): its sigma is the angle's
         noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, c.sigma_rot), np.full(3, c.sigma_dir)])
         graph.add(visual_factor(X(c.kf_i), X(k), key, c.R_ij, c.u_ij, self.T_bs, huber(noise, self.cfg.huber_k)))
-        values.insert(key, np.array([np.log(baseline)]))
+        log_baseline = self._log_baseline(self.estimates[c.kf_i].pose, guess)
+        values.insert(key, log_baseline)
         stamps[key] = t
         if not self.use_imu and not self._scale_anchored:
             # no IMU: the first baseline sets the unit of length; with a depth sensor only loosely, so
             # that vertical motion measured by pressure can fix the metric scale where there is some
             sigma = self.cfg.first_scale_sigma if not self.has_depth else self.cfg.first_scale_sigma_with_depth
-            graph.add(gtsam.PriorFactorVector(key, np.array([np.log(baseline)]),
-                                              gtsam.noiseModel.Isotropic.Sigma(1, sigma)))
+            graph.add(gtsam.PriorFactorVector(key, log_baseline, gtsam.noiseModel.Isotropic.Sigma(1, sigma)))
             self._scale_anchored = True
         prev_key = self._constraint_key.get(c.previous_constraint) if c.previous_constraint is not None else None
         if c.log_ratio is not None and prev_key is not None and self._key_alive(prev_key):
             graph.add(scale_ratio_factor(prev_key, key, c.log_ratio,
                                          huber(gtsam.noiseModel.Isotropic.Sigma(1, c.ratio_sigma), self.cfg.huber_k)))
         self._scale_count += 1
+
+    def _log_baseline(self, T_wbi: gtsam.Pose3, T_wbj: gtsam.Pose3) -> np.ndarray:
+        """A visual factor's log-baseline value from its two body poses: the cameras' distance, floored."""
+        d = float(np.linalg.norm(T_wbi.compose(self.T_bs).between(T_wbj.compose(self.T_bs)).translation()))
+        return np.array([np.log(max(d, self.cfg.min_baseline_m))])
 
     def _key_alive(self, key: int) -> bool:
         return self._smoother.getLinearizationPoint().exists(key)
@@ -299,10 +300,8 @@ class KeyframeSmoother:
         # updates) can leave one at -1e15, whose factor's error is then infinite
         for key, (xi, xj) in self._scale_pairs.items():
             if self._history_values.exists(key):
-                Ti = self._history_values.atPose3(xi).compose(self.T_bs)
-                Tj = self._history_values.atPose3(xj).compose(self.T_bs)
-                b = max(float(np.linalg.norm(Ti.between(Tj).translation())), self.cfg.min_baseline_m)
-                self._history_values.update(key, np.array([np.log(b)]))
+                self._history_values.update(key, self._log_baseline(self._history_values.atPose3(xi),
+                                                                    self._history_values.atPose3(xj)))
         before = float(self._history.error(self._history_values))
         if not np.isfinite(before):
             log.warning("final batch over the dive skipped: the factors' error at the last estimates is %s", before)
