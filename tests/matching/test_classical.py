@@ -84,3 +84,18 @@ def test_mutual_nearest_neighbour_variant_keeps_the_ratio_matches(warped_pair):
     assert len(mutual["keypoints0"]) > len(strict["keypoints0"])
     pairs = {tuple(np.r_[a, b].round(3)) for a, b in zip(mutual["keypoints0"], mutual["keypoints1"])}
     assert all(tuple(np.r_[a, b].round(3)) in pairs for a, b in zip(strict["keypoints0"], strict["keypoints1"]))
+
+
+def test_a_keyframe_matched_against_many_frames_is_detected_once(warped_pair):
+    """ORB keeps the last two images' detections: the same matches as a fresh matcher, one detection fewer."""
+    img0, img1 = warped_pair
+    img2 = np.roll(img1, 3, axis=1)
+    cached = get_matcher("orb")
+    calls = []
+    detect = cached.detector.detectAndCompute
+    cached.detector = type("Counting", (), {"detectAndCompute": lambda self, *a: calls.append(1) or detect(*a)})()
+    a, b = cached.match(img0, img1), cached.match(img0, img2)
+    assert len(calls) == 3  # img0 once, img1, img2
+    for out, other in ((a, img1), (b, img2)):
+        ref = get_matcher("orb").match(img0, other)
+        assert len(ref["keypoints0"]) > 50 and all(np.array_equal(out[k], ref[k]) for k in ref)

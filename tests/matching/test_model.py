@@ -134,3 +134,43 @@ def test_presets_and_unknown_names():
         build_config("huge")
     with pytest.raises(MarvoError, match="model"):
         build_config("tiny", "superglue")
+
+
+@pytest.mark.parametrize("n,length,heads,dim", [(1, 1200, 8, 16), (400, 25, 8, 4), (2, 30, 4, 8)])
+def test_inference_attention_computes_korniass_linear_attention(n, length, heads, dim):
+    """The CPU layout of linear attention against kornia's own, on the coarse level's and the fine level's
+    shapes: the same function, and masked calls (padding) take kornia's path."""
+    from kornia.feature.loftr.loftr_module.linear_attention import LinearAttention
+
+    from marvo.matching.para_loftr import InferenceLinearAttention
+
+    g = torch.Generator().manual_seed(0)
+    q, k, v = (torch.randn(n, length, heads, dim, generator=g) * 2 for _ in range(3))
+    ref = LinearAttention()(q, k, v)
+    out = InferenceLinearAttention()(q, k, v)
+    assert out.shape == ref.shape and torch.allclose(out, ref, rtol=1e-4, atol=1e-5)
+    mask = torch.ones(n, length)
+    mask[:, length // 2:] = 0
+    assert torch.allclose(InferenceLinearAttention()(q, k, v, mask, mask), LinearAttention()(q, k, v, mask, mask),
+                          rtol=1e-4, atol=1e-5)
+
+
+def test_the_inference_matcher_matches_like_the_trained_model():
+    """LearnedMatcher swaps in InferenceLinearAttention: the same matches as with kornia's attention."""
+    import copy
+
+    from kornia.feature.loftr.loftr_module.linear_attention import LinearAttention
+
+    torch.manual_seed(0)
+    plain = PARALoFTR(build_config("tiny", "marvo", image_size=(96, 72))).eval()
+    plain.coarse_matching.thr = 1e-4
+    fast = LearnedMatcher(copy.deepcopy(plain)).model
+    assert any(type(m) is LinearAttention for m in plain.modules())
+    assert not any(type(m) is LinearAttention for m in fast.modules())
+    rng = np.random.default_rng(3)
+    img0 = torch.from_numpy(rng.random((3, 72, 96)).astype(np.float32))[None]
+    data = {"image0": img0, "image1": torch.roll(img0, 4, dims=3)}
+    with torch.no_grad():
+        ref, out = plain(dict(data)), fast(dict(data))
+    assert len(ref["keypoints0"]) > 0 and torch.equal(ref["i_ids"], out["i_ids"]) and torch.equal(ref["j_ids"], out["j_ids"])
+    assert torch.allclose(ref["keypoints1"], out["keypoints1"], atol=1e-3)

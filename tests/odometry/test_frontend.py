@@ -79,27 +79,44 @@ class _NoMatcher:
     name = "stub"
 
 
-def test_frames_are_skipped_only_while_no_keyframe_can_be_due():
-    from marvo.odometry.frontend import FrameTrack, FrontendConfig, KeyframeTracker
+def _fly(tracker, rate_px_s, seconds=10.0, frame_dt=0.1, still_s=0.0):
+    """Offer frames at ``frame_dt`` to ``tracker``, each with parallax ``rate_px_s`` x the time since its keyframe
+    (none during the first ``still_s``); returns (matched frame times, keyframe parallaxes in px)."""
+    from marvo.odometry.frontend import FrameTrack
 
-    cfg = FrontendConfig(max_skipped_frames=3)  # keyframe bound: 5 % of 320 px = 16 px
+    tracker.set_keyframe(None, 0.0, 0)
+    matched, kf_parallax = [], []
+    for i in range(1, int(round(seconds / frame_dt)) + 1):
+        t = i * frame_dt
+        if not tracker.wants_match(t, "ok"):
+            continue
+        matched.append(t)
+        moving = max(0.0, t - max(tracker.kf_time, still_s))
+        track = FrameTrack(state="ok", parallax_px=rate_px_s * moving + 0.1, num_inliers=200)
+        if tracker.keyframe_due(track, t):
+            kf_parallax.append(track.parallax_px)
+            tracker.set_keyframe(None, t, len(kf_parallax), last_track=track)
+    return matched, kf_parallax
+
+
+def test_a_skipping_front_end_matches_once_per_keyframe():
+    from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
+
+    cfg = FrontendConfig(max_skipped_frames=5)  # keyframe bound: 5 % of 320 px = 16 px
+    # 37 px/s at 10 Hz: 14.9 px at the 4th frame after a keyframe, short of the bound; 18.6 px at the 5th
+    matched, kf_parallax = _fly(KeyframeTracker(_NoMatcher(), K, 320, 240, cfg), 37.0, still_s=1.0)
+    steady = kf_parallax[3:]
+    assert len(steady) >= 12 and all(abs(p - 18.6) < 0.05 for p in steady)
+    # a still start is matched every 6th frame, not every frame, and each keyframe costs one match after it
+    assert len([t for t in matched if t <= 1.0]) <= 3  # 0.1 s, the 6th frame after it and the 1 s keyframe
+    assert len(matched) <= len(kf_parallax) + 4
+    # a frame that is not ok is never skipped; max_skipped_frames 0 matches every frame
     tr = KeyframeTracker(_NoMatcher(), K, 320, 240, cfg)
-    tr.set_keyframe(None, 0.0, 0)
-    assert tr.wants_match(0.1, "ok")  # no parallax rate yet: match
-    tr.set_keyframe(None, 0.4, 1, last_track=FrameTrack(state="ok", parallax_px=16.0))  # 40 px/s
-    assert tr.parallax_rate == pytest.approx(40.0)
-    # 0.1 s and 0.2 s after the keyframe: 4 and 8 px predicted, under 0.85 x 16 px: skipped
-    assert not tr.wants_match(0.5, "ok") and not tr.wants_match(0.6, "ok")
-    assert tr.wants_match(0.75, "ok")  # 14 px >= 13.6 px: a keyframe may be due
-    assert tr.wants_match(0.5, "degraded")  # never skip after a track that was not ok
-    slow = KeyframeTracker(_NoMatcher(), K, 320, 240, cfg)
-    slow.set_keyframe(None, 0.0, 0)
-    slow.set_keyframe(None, 1.0, 1, last_track=FrameTrack(state="ok", parallax_px=1.0))
-    assert [slow.wants_match(1.0 + 0.1 * i, "ok") for i in range(1, 6)] == [False, False, False, True, False]
+    _fly(tr, 37.0, seconds=0.5)
+    assert tr.wants_match(0.6, "degraded")
     every = KeyframeTracker(_NoMatcher(), K, 320, 240, FrontendConfig())
-    every.set_keyframe(None, 0.0, 0, last_track=None)
-    every.parallax_rate = 1.0
-    assert every.wants_match(0.1, "ok")  # max_skipped_frames 0: every frame is matched
+    matched, kf_parallax = _fly(every, 37.0, seconds=5.0)
+    assert len(matched) == 50 and all(abs(p - 18.6) < 0.05 for p in kf_parallax[1:])
 
 
 def test_detector_free_matchers_widen_the_scale_ratio_association():

@@ -1,6 +1,9 @@
 """Classical baselines through OpenCV: ORB and SIFT, with Lowe's ratio test and a mutual check."""
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
+
 import cv2
 import numpy as np
 
@@ -44,6 +47,10 @@ class OpenCVMatcher(Matcher):
         self.detector = detector
         self.norm = norm
         self.ratio = ratio
+        # the last cache_size images' keypoints and descriptors: the odometry matches its keyframe against every
+        # frame, and the loop search raises it while it verifies its candidates
+        self._detections: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self.cache_size = 2
 
     def with_ratio(self, ratio: float) -> "OpenCVMatcher":
         """The same detector with another ratio-test bound (1.0: mutual nearest neighbours only)."""
@@ -54,10 +61,15 @@ class OpenCVMatcher(Matcher):
         return other
 
     def _detect(self, rgb: np.ndarray):
-        gray = to_gray_uint8(rgb)
-        kps, desc = self.detector.detectAndCompute(gray, None)
-        pts = np.array([k.pt for k in kps], np.float32).reshape(-1, 2)
-        return pts, desc
+        key = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16).digest() + repr(rgb.shape).encode()
+        if key in self._detections:
+            self._detections.move_to_end(key)
+            return self._detections[key]
+        kps, desc = self.detector.detectAndCompute(to_gray_uint8(rgb), None)
+        self._detections[key] = np.array([k.pt for k in kps], np.float32).reshape(-1, 2), desc
+        while len(self._detections) > self.cache_size:
+            self._detections.popitem(last=False)
+        return self._detections[key]
 
     def _match(self, rgb0, rgb1):
         p0, d0 = self._detect(rgb0)

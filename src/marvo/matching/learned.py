@@ -15,7 +15,7 @@ import torch
 
 from marvo.errors import MarvoError
 from marvo.matching.base import Matcher
-from marvo.matching.para_loftr import PARALoFTR, split_encoding
+from marvo.matching.para_loftr import PARALoFTR, split_encoding, use_inference_attention
 
 
 def _to_tensor(rgb: np.ndarray, size: tuple[int, int]) -> tuple[torch.Tensor, float, float]:
@@ -53,13 +53,15 @@ class LearnedMatcher(Matcher):
         else ``"running"``) is ``"batch"`` (see ``use_batch_statistics``).
 
         ``max_matches`` caps the matches refined by the fine stage (spread over the image, most confident
-        first). ``encode_separately`` encodes each image on its own and keeps the last two encodings, so
+        first). ``encode_separately`` encodes each image on its own and keeps the last ``cache_size``, so
         an image matched again (the odometry's keyframe, then the frame that becomes the next keyframe)
         costs no second backbone pass; batch statistics are then each image's own, not the pair's."""
-        self.model = model.eval()
+        self.model = use_inference_attention(model.eval())
         self.max_matches = max_matches
         self.encode_separately = encode_separately
         self._encodings: OrderedDict[bytes, tuple[dict, float, float]] = OrderedDict()  # (encoding, sx, sy)
+        # about 3 MB each at 320x240; the loop search raises it while it verifies its candidates
+        self.cache_size = 2
         # the backbone's convolutions run about 25 % faster on channels-last tensors here (oneDNN)
         self.model.backbone.to(memory_format=torch.channels_last)
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
@@ -99,7 +101,7 @@ class LearnedMatcher(Matcher):
         t, sx, sy = _to_tensor(rgb, self.size)
         entry = (self.model.encode(t.contiguous(memory_format=torch.channels_last)), sx, sy)
         self._encodings[key] = entry
-        while len(self._encodings) > 2:
+        while len(self._encodings) > self.cache_size:
             self._encodings.popitem(last=False)
         return entry
 

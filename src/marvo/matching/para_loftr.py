@@ -19,6 +19,7 @@ import torch
 import torch.nn.functional as F
 from kornia.feature.loftr.backbone import build_backbone
 from kornia.feature.loftr.loftr_module import FinePreprocess, LocalFeatureTransformer
+from kornia.feature.loftr.loftr_module.linear_attention import LinearAttention
 from kornia.feature.loftr.utils.coarse_matching import CoarseMatching
 from kornia.feature.loftr.utils.fine_matching import FineMatching
 from kornia.feature.loftr.utils.position_encoding import PositionEncodingSine
@@ -143,6 +144,59 @@ def _build_backbone(conf: dict[str, Any]) -> nn.Module:
     if conf["backbone_type"] == "XFeat":
         return XFeatFPN(conf)
     return build_backbone(conf)
+
+
+class InferenceLinearAttention(LinearAttention):
+    """kornia's linear attention ("Transformers are RNNs") with the products laid out for inference on a CPU.
+
+    The same function as ``LinearAttention`` (outputs agree to float32 rounding; masked calls go to kornia's
+    code). kornia reduces long sequences with dense (H D) x (H D) products and short ones with einsums; on
+    this project's 2-core CPU the opposite is faster (``python -m marvo.eval.bench_matching`` does not cover
+    it: measured with a micro-benchmark on a 320x240 pair, docs/matching.md): one GEMM per head for the
+    coarse level's 1200 tokens (2.2 ms instead of 3.5 ms per call), one dense GEMM per window for the fine
+    level's 400 windows of 25 tokens (7.3 ms instead of 11.0 ms). The feature map elu(x) + 1 is computed as
+    max(x, 0) + exp(min(x, 0)), the same values at about 60 % of the time. ``LearnedMatcher`` installs it;
+    training keeps kornia's, whose float16 safeguards it needs.
+    """
+
+    def __init__(self, eps: float = 1e-6) -> None:
+        super().__init__(eps)
+        self.feature_map = _elu_plus_one
+
+    def forward(self, queries, keys, values, q_mask=None, kv_mask=None):
+        if q_mask is not None or kv_mask is not None:
+            return super().forward(queries, keys, values, q_mask, kv_mask)
+        Q, K = self.feature_map(queries), self.feature_map(keys)
+        n, length, heads, dim = Q.shape
+        v_length, dim_v = values.shape[1], values.shape[3]
+        values = values / v_length
+        if v_length > heads * dim:
+            Qh = Q.permute(0, 2, 1, 3).reshape(n * heads, length, dim)
+            Kh = K.permute(0, 2, 3, 1).reshape(n * heads, dim, v_length)
+            Vh = values.permute(0, 2, 1, 3).reshape(n * heads, v_length, dim_v)
+            Z = 1 / (torch.bmm(Qh, Kh.sum(2, keepdim=True)) + self.eps)
+            out = torch.bmm(Qh, torch.bmm(Kh, Vh)) * Z * v_length
+            return out.view(n, heads, length, dim_v).permute(0, 2, 1, 3).contiguous()
+        head_q = torch.arange(heads, device=Q.device).repeat_interleave(dim)
+        block = head_q[:, None] == torch.arange(heads, device=Q.device).repeat_interleave(dim_v)[None]
+        head_of = head_q[:, None] == torch.arange(heads, device=Q.device)[None]
+        Qf, Kf = Q.reshape(n, length, heads * dim), K.reshape(n, v_length, heads * dim)
+        KV = (Kf.transpose(1, 2) @ values.reshape(n, v_length, heads * dim_v)).masked_fill(~block, 0)
+        Z = 1 / (Qf @ Kf.sum(dim=1)[:, :, None].masked_fill(~head_of, 0) + self.eps)  # (N, L, H)
+        return ((Qf @ KV).view(n, length, heads, dim_v) * Z[..., None] * v_length).contiguous()
+
+
+def _elu_plus_one(x: torch.Tensor) -> torch.Tensor:
+    return x.clamp(min=0) + x.clamp(max=0).exp()
+
+
+def use_inference_attention(model: nn.Module) -> nn.Module:
+    """Replace every kornia ``LinearAttention`` in ``model`` by ``InferenceLinearAttention`` (no parameters
+    change hands: the attention has none)."""
+    for module in model.modules():
+        if hasattr(module, "attention") and type(module.attention) is LinearAttention:
+            module.attention = InferenceLinearAttention(eps=module.attention.eps)
+    return model
 
 
 class PARALoFTR(nn.Module):

@@ -48,7 +48,10 @@ class FrontendConfig:
     # (python -m marvo.eval.frontend_check, docs/odometry.md)
     subpixel_window_px: int = 15
     subpixel_max_shift_px: float = 2.0  # a refinement moving a match further than this keeps the matcher's position
-    skip_parallax_margin: float = 0.85  # match once the predicted parallax reaches this share of the keyframe bound
+    # match once the predicted parallax reaches this share of the keyframe bound: the prediction (the rate of
+    # the last frame matched against this keyframe, else of the last keyframe interval) is within a few
+    # per cent in steady flight, and a frame matched short of the bound is a second match for one keyframe
+    skip_parallax_margin: float = 0.97
 
 
 @dataclass
@@ -126,6 +129,7 @@ class KeyframeTracker:
         self.cfg = cfg
         self.kf_image: np.ndarray | None = None
         self.parallax_rate: float | None = None  # px/s over the last keyframe interval
+        self.match_rate: float | None = None  # px/s of the last frame matched against the current keyframe
         self.skipped = 0
         self.refine = grid is not None and cfg.subpixel_window_px > 0
         self.kf_gray: np.ndarray | None = None
@@ -151,6 +155,7 @@ class KeyframeTracker:
         else:
             self.kf_gray = contrast_normalise(image)
         self.kf_time = t
+        self.match_rate = None
         self.kf_id = kf_id
         self.best_inliers = 0
 
@@ -238,15 +243,17 @@ class KeyframeTracker:
                           rotation_from_prior=rotation_from_prior, model=model)
 
     def wants_match(self, t: float, last_state: str | None) -> bool:
-        """Whether the frame at time ``t`` is worth matching: False while the parallax extrapolated from the
-        last keyframe interval stays under ``skip_parallax_margin`` of the keyframe bound, for at most
-        ``max_skipped_frames`` frames in a row, and never after a track that was not ``ok`` or near the
-        longest keyframe interval."""
+        """Whether the frame at time ``t`` is worth matching: False while the parallax extrapolated to it stays
+        under ``skip_parallax_margin`` of the keyframe bound, for at most ``max_skipped_frames`` frames in a
+        row, and never after a track that was not ``ok`` or near the longest keyframe interval. The parallax
+        grows at the rate of the last frame matched against this keyframe or, before one is, of the last
+        keyframe interval; with neither (no frame matched since the first keyframe) the frame is matched."""
         c = self.cfg
         dt = t - self.kf_time
-        due = (c.max_skipped_frames <= 0 or self.skipped >= c.max_skipped_frames or self.parallax_rate is None
+        rate = self.match_rate if self.match_rate is not None else self.parallax_rate
+        due = (c.max_skipped_frames <= 0 or self.skipped >= c.max_skipped_frames or rate is None
                or last_state not in (None, OK) or dt >= c.kf_max_interval_s * c.skip_parallax_margin
-               or self.parallax_rate * dt >= c.skip_parallax_margin * c.kf_parallax_frac * self.width)
+               or rate * dt >= c.skip_parallax_margin * c.kf_parallax_frac * self.width)
         self.skipped = 0 if due else self.skipped + 1
         return due
 
@@ -254,6 +261,8 @@ class KeyframeTracker:
         """Keyframe policy: enough parallax, too little overlap left, too long since the last, or degrading."""
         c = self.cfg
         dt = t - self.kf_time
+        if dt > 0 and track.state != LOST:
+            self.match_rate = track.parallax_px / dt
         if dt < c.kf_min_interval_s:
             return False
         if track.state == LOST or dt >= c.kf_max_interval_s:

@@ -33,6 +33,9 @@ class LoopConfig:
     radius_m: float = 3.0
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
+    # images whose detections or encodings the matcher keeps while the candidates are verified (a learned
+    # matcher's are about 3 MB each): a keyframe in several candidates is then encoded once
+    cache_images: int = 16
     min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
     # legs the ratio test leaves 8-42 ORB matches, and with the rotation held by the estimate the 2-point
@@ -185,17 +188,24 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
         matcher = matcher.with_ratio(cfg.classical_ratio)
     times = np.asarray(kf.times)
     loops = []
-    # in order of the older keyframe: consecutive candidates share image i, whose encoding a learned
-    # matcher keeps (LearnedMatcher encode_separately), so each candidate costs one new image, not two
-    for score, i, j in sorted(candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg), key=lambda c: (c[1], c[2])):
-        try:
-            img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
-        except (MarvoError, OSError, ValueError):
-            continue
-        found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg, lens=lens)
-        if found is not None:
-            T_ij, info, n = found
-            loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
+    cache_size = getattr(matcher, "cache_size", None)
+    if cache_size is not None:
+        matcher.cache_size = max(cache_size, cfg.cache_images)
+    try:
+        # in order of the older keyframe: consecutive candidates share image i, and neighbouring i share most
+        # of their j, whose encodings the matcher keeps (cache_images), so most candidates cost no new image
+        for score, i, j in sorted(candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg), key=lambda c: (c[1], c[2])):
+            try:
+                img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
+            except (MarvoError, OSError, ValueError):
+                continue
+            found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg, lens=lens)
+            if found is not None:
+                T_ij, info, n = found
+                loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
+    finally:
+        if cache_size is not None:
+            matcher.cache_size = cache_size
     log.info("loop closures: %d verified", len(loops))
     return loops
 
