@@ -151,8 +151,8 @@ class InferenceLinearAttention(LinearAttention):
 
     The same function as ``LinearAttention`` (outputs agree to float32 rounding; masked calls go to kornia's
     code). kornia reduces long sequences with dense (H D) x (H D) products and short ones with einsums; on
-    this project's 2-core CPU the opposite is faster (``python -m marvo.eval.bench_matching`` does not cover
-    it: measured with a micro-benchmark on a 320x240 pair, docs/matching.md): one GEMM per head for the
+    this project's 2-core CPU the opposite is faster (measured on a 320x240 pair, docs/odometry.md "Real
+    time: what was cut, and what is left"): one GEMM per head for the
     coarse level's 1200 tokens (2.2 ms instead of 3.5 ms per call), one dense GEMM per window for the fine
     level's 400 windows of 25 tokens (7.3 ms instead of 11.0 ms). The feature map elu(x) + 1 is computed as
     max(x, 0) + exp(min(x, 0)), the same values at about 60 % of the time. ``LearnedMatcher`` installs it;
