@@ -7,7 +7,10 @@ Inputs it cannot match (too small, featureless such as an all-black frame) give 
 """
 from __future__ import annotations
 
+import hashlib
 from abc import ABC, abstractmethod
+from collections import OrderedDict
+from typing import Any, Callable
 
 import numpy as np
 
@@ -17,6 +20,26 @@ from marvo.errors import MarvoError
 MIN_SIDE = 16
 #: Below this standard deviation (intensities in [0, 1]) a frame is featureless (black, saturated, blank).
 MIN_CONTRAST = 1e-3
+
+
+class ImageCache:
+    """What a matcher computed for its last ``size`` images (detections, encodings), keyed by the images'
+    bytes: the odometry matches one keyframe against every frame, and the loop search raises ``size`` while
+    it verifies its candidates."""
+
+    def __init__(self, size: int = 2):
+        self.size = size
+        self._items: OrderedDict[bytes, Any] = OrderedDict()
+
+    def get(self, image: np.ndarray, compute: Callable[[], Any]) -> Any:
+        key = hashlib.blake2b(np.ascontiguousarray(image).data, digest_size=16).digest() + repr(image.shape).encode()
+        if key in self._items:
+            self._items.move_to_end(key)
+            return self._items[key]
+        self._items[key] = value = compute()
+        while len(self._items) > self.size:
+            self._items.popitem(last=False)
+        return value
 
 
 def empty_matches() -> dict[str, np.ndarray]:

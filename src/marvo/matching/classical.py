@@ -1,13 +1,10 @@
 """Classical baselines through OpenCV: ORB and SIFT, with Lowe's ratio test and a mutual check."""
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
-
 import cv2
 import numpy as np
 
-from marvo.matching.base import Matcher, to_gray_uint8
+from marvo.matching.base import ImageCache, Matcher, to_gray_uint8
 
 
 def ratio_mutual_matches(desc0: np.ndarray, desc1: np.ndarray, norm: int, ratio: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -47,10 +44,7 @@ class OpenCVMatcher(Matcher):
         self.detector = detector
         self.norm = norm
         self.ratio = ratio
-        # the last cache_size images' keypoints and descriptors: the odometry matches its keyframe against every
-        # frame, and the loop search raises it while it verifies its candidates
-        self._detections: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
-        self.cache_size = 2
+        self.image_cache = ImageCache()  # keypoints and descriptors of the last images
 
     def with_ratio(self, ratio: float) -> "OpenCVMatcher":
         """The same detector with another ratio-test bound (1.0: mutual nearest neighbours only)."""
@@ -61,15 +55,11 @@ class OpenCVMatcher(Matcher):
         return other
 
     def _detect(self, rgb: np.ndarray):
-        key = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16).digest() + repr(rgb.shape).encode()
-        if key in self._detections:
-            self._detections.move_to_end(key)
-            return self._detections[key]
-        kps, desc = self.detector.detectAndCompute(to_gray_uint8(rgb), None)
-        self._detections[key] = np.array([k.pt for k in kps], np.float32).reshape(-1, 2), desc
-        while len(self._detections) > self.cache_size:
-            self._detections.popitem(last=False)
-        return self._detections[key]
+        def detect():
+            kps, desc = self.detector.detectAndCompute(to_gray_uint8(rgb), None)
+            return np.array([k.pt for k in kps], np.float32).reshape(-1, 2), desc
+
+        return self.image_cache.get(rgb, detect)
 
     def _match(self, rgb0, rgb1):
         p0, d0 = self._detect(rgb0)

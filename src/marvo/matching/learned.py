@@ -5,8 +5,6 @@ different sizes and aspect ratios are fine) and the matches are mapped back to t
 """
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
 from pathlib import Path
 
 import cv2
@@ -14,7 +12,7 @@ import numpy as np
 import torch
 
 from marvo.errors import MarvoError
-from marvo.matching.base import Matcher
+from marvo.matching.base import ImageCache, Matcher
 from marvo.matching.para_loftr import PARALoFTR, split_encoding, use_inference_attention
 
 
@@ -53,15 +51,13 @@ class LearnedMatcher(Matcher):
         else ``"running"``) is ``"batch"`` (see ``use_batch_statistics``).
 
         ``max_matches`` caps the matches refined by the fine stage (spread over the image, most confident
-        first). ``encode_separately`` encodes each image on its own and keeps the last ``cache_size``, so
+        first). ``encode_separately`` encodes each image on its own and keeps the last two in ``image_cache``, so
         an image matched again (the odometry's keyframe, then the frame that becomes the next keyframe)
         costs no second backbone pass; batch statistics are then each image's own, not the pair's."""
         self.model = use_inference_attention(model.eval())
         self.max_matches = max_matches
         self.encode_separately = encode_separately
-        self._encodings: OrderedDict[bytes, tuple[dict, float, float]] = OrderedDict()  # (encoding, sx, sy)
-        # about 3 MB each at 320x240; the loop search raises it while it verifies its candidates
-        self.cache_size = 2
+        self.image_cache = ImageCache()  # (encoding, sx, sy) of the last images, about 3 MB each at 320x240
         # the backbone's convolutions run about 25 % faster on channels-last tensors here (oneDNN)
         self.model.backbone.to(memory_format=torch.channels_last)
         # trained weights drive some activations into float32 denormals, which x86 CPUs process about 20x
@@ -94,16 +90,11 @@ class LearnedMatcher(Matcher):
         return stride * max(width / self.size[0], height / self.size[1])
 
     def _encode(self, rgb: np.ndarray) -> tuple[dict, float, float]:
-        key = hashlib.blake2b(np.ascontiguousarray(rgb).data, digest_size=16).digest() + repr(rgb.shape).encode()
-        if key in self._encodings:
-            self._encodings.move_to_end(key)
-            return self._encodings[key]
-        t, sx, sy = _to_tensor(rgb, self.size)
-        entry = (self.model.encode(t.contiguous(memory_format=torch.channels_last)), sx, sy)
-        self._encodings[key] = entry
-        while len(self._encodings) > self.cache_size:
-            self._encodings.popitem(last=False)
-        return entry
+        def encode():
+            t, sx, sy = _to_tensor(rgb, self.size)
+            return self.model.encode(t.contiguous(memory_format=torch.channels_last)), sx, sy
+
+        return self.image_cache.get(rgb, encode)
 
     @torch.no_grad()
     def _match(self, rgb0: np.ndarray, rgb1: np.ndarray) -> dict[str, np.ndarray]:

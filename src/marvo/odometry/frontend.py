@@ -49,8 +49,8 @@ class FrontendConfig:
     subpixel_window_px: int = 15
     subpixel_max_shift_px: float = 2.0  # a refinement moving a match further than this keeps the matcher's position
     # match once the predicted parallax reaches this share of the keyframe bound: the prediction (the rate of
-    # the last frame matched against this keyframe, else of the last keyframe interval) is within a few
-    # per cent in steady flight, and a frame matched short of the bound is a second match for one keyframe
+    # the last frame matched against this keyframe, else of the last keyframe interval) was within 1 % on the
+    # 7C survey's steady legs, and a frame matched short of the bound is a second match for one keyframe
     skip_parallax_margin: float = 0.97
 
 

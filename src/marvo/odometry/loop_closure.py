@@ -34,7 +34,7 @@ class LoopConfig:
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
     # images whose detections or encodings the matcher keeps while the candidates are verified (a learned
-    # matcher's are about 3 MB each): a keyframe in several candidates is then encoded once
+    # matcher's are about 3 MB each), so a keyframe in several candidates is encoded once
     cache_images: int = 16
     min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
@@ -188,12 +188,13 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
         matcher = matcher.with_ratio(cfg.classical_ratio)
     times = np.asarray(kf.times)
     loops = []
-    cache_size = getattr(matcher, "cache_size", None)
-    if cache_size is not None:
-        matcher.cache_size = max(cache_size, cfg.cache_images)
+    cache = getattr(matcher, "image_cache", None)
+    size = cache.size if cache is not None else None
+    if cache is not None:
+        cache.size = max(size, cfg.cache_images)
     try:
-        # in order of the older keyframe: consecutive candidates share image i, and neighbouring i share most
-        # of their j, whose encodings the matcher keeps (cache_images), so most candidates cost no new image
+        # in order of the older keyframe: consecutive candidates share image i, and neighbouring i share some
+        # of their j, whose encodings the matcher keeps (cache_images)
         for score, i, j in sorted(candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg), key=lambda c: (c[1], c[2])):
             try:
                 img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
@@ -204,8 +205,8 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
                 T_ij, info, n = found
                 loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
     finally:
-        if cache_size is not None:
-            matcher.cache_size = cache_size
+        if cache is not None:
+            cache.size = size
     log.info("loop closures: %d verified", len(loops))
     return loops
 
