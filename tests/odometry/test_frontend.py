@@ -157,3 +157,48 @@ def test_a_start_over_a_flat_seabed_is_not_read_as_still():
 def _project_with(Kc, X):
     x = X / X[:, 2:]
     return (x @ Kc.T)[:, :2]
+
+
+def test_degraded_tracks_make_keyframes_and_block_skipping_only_when_configured():
+    from marvo.odometry.frontend import FrameTrack, FrontendConfig, KeyframeTracker
+
+    degraded = FrameTrack(state="degraded", parallax_px=2.0, num_inliers=30)
+    strict = KeyframeTracker(_NoMatcher(), K, 320, 240, FrontendConfig(max_skipped_frames=3, kf_when_degraded=True,
+                                                                       skip_after_degraded=False))
+    lenient = KeyframeTracker(_NoMatcher(), K, 320, 240, FrontendConfig(max_skipped_frames=3, kf_when_degraded=False,
+                                                                        skip_after_degraded=True))
+    for tr in (strict, lenient):
+        tr.set_keyframe(None, 0.0, 0)
+        tr.set_keyframe(None, 1.0, 1, last_track=FrameTrack(state="ok", parallax_px=10.0))  # 10 px/s: far from 16
+    assert strict.keyframe_due(degraded, 1.2) and not lenient.keyframe_due(degraded, 1.2)
+    assert strict.wants_match(1.3, "degraded") and not lenient.wants_match(1.3, "degraded")
+    # a lost track always makes a keyframe and is never skipped past
+    lost = FrameTrack(state="lost")
+    assert lenient.keyframe_due(lost, 1.4) and lenient.wants_match(1.5, "lost")
+
+
+def test_a_learned_matcher_takes_the_learned_front_end_settings():
+    from marvo.odometry.config import OdometryConfig
+    from marvo.odometry.estimator import frontend_config
+
+    class Learned:
+        name = "marvo"
+
+    default = frontend_config(Learned())
+    assert (default.max_skipped_frames, default.kf_when_degraded, default.skip_after_degraded) == (3, False, True)
+    classical = frontend_config(_NoMatcher())
+    assert (classical.max_skipped_frames, classical.kf_when_degraded, classical.skip_after_degraded) == (0, True, False)
+    assert frontend_config(Learned(), OdometryConfig()) == default
+
+
+def test_learned_settings_read_from_yaml(tmp_path):
+    from marvo.odometry.config import read_config
+    from marvo.odometry.estimator import frontend_config
+
+    class Learned:
+        name = "marvo"
+
+    path = tmp_path / "c.yaml"
+    path.write_text("learned:\n  kf_when_degraded: true\n  skip_after_degraded: false\n")
+    cfg = frontend_config(Learned(), read_config(path))
+    assert cfg.kf_when_degraded and not cfg.skip_after_degraded

@@ -1,4 +1,5 @@
 """``Odometry`` driven one measurement at a time, as a live vehicle or a ROS node would call it."""
+import gtsam
 import numpy as np
 import pytest
 import torch
@@ -46,6 +47,9 @@ def test_a_live_run_in_arrival_order_tracks_the_dive_like_the_recorded_run(dive,
     for t_ns, _, kind, idx in _messages(seq, imu_batch_s):
         if kind == "imu":
             est = odo.step(imu=(seq.imu[idx, 0], seq.imu[idx, 1:4], seq.imu[idx, 4:7]))
+            if est.keyframe >= 0:  # an IMU step reports the newest keyframe's pose as the smoother holds it now
+                fresh = odo.smoother.estimates[est.keyframe].pose.compose(gtsam.Pose3(odo.T_bs)).matrix()
+                assert est.keyframe == odo.kf.ids[-1] and np.allclose(est.T_world_camera, fresh)
         elif kind == "pressure":
             est = odo.step(pressure=(seq.pressure[idx, 0], seq.pressure[idx, 1]))
         else:

@@ -78,6 +78,12 @@ class CameraCalibration:
     def height(self) -> int:
         return int(self.resolution[1])
 
+    @property
+    def time_offset_ns(self) -> int:
+        """``time_offset_s`` in whole nanoseconds, as frames are stamped: frame t_ns is at t_ns + this on the
+        IMU's clock."""
+        return int(round(float(self.time_offset_s) * 1e9))
+
 
 @dataclass(frozen=True)
 class ImuCalibration:

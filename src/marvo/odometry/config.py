@@ -32,6 +32,10 @@ class LearnedFrontendConfig:
     """How a learned (detector-free) matcher runs in the front end (docs/odometry.md)."""
 
     max_skipped_frames: int = 3  # frames left unmatched in a row while no keyframe is due (the IMU carries them)
+    # in turbid water most learned tracks are degraded (15-59 inliers): a keyframe at each and no skipping after
+    # one matched 450 of 601 frames of the 60 s 9C survey (real-time factor 0.30; 224 and 0.58 without)
+    kf_when_degraded: bool = False
+    skip_after_degraded: bool = True  # frames may be skipped after a degraded track (never after a lost one)
     max_matches: int = 400  # coarse matches refined by the fine stage per pair, the most confident per region
     weights: str = ""  # a weights file (marvo train matcher's export) instead of the shipped ones; empty: shipped
 

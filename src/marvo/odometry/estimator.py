@@ -66,10 +66,12 @@ def load_matcher(name: str | None, cfg: LearnedFrontendConfig | None = None):
 
 
 def frontend_config(matcher, cfg: OdometryConfig | None = None) -> FrontendConfig:
-    """The front end's settings for ``matcher``: learned matchers match only when a keyframe may be due."""
+    """The front end's settings for ``matcher``: learned matchers match only when a keyframe may be due, after
+    degraded tracks too, and a degraded track alone makes no keyframe."""
     cfg = cfg or OdometryConfig()
     if getattr(matcher, "name", "") in LEARNED_MATCHERS:
-        return replace(cfg.frontend, max_skipped_frames=cfg.learned.max_skipped_frames)
+        return replace(cfg.frontend, max_skipped_frames=cfg.learned.max_skipped_frames,
+                       kf_when_degraded=cfg.learned.kf_when_degraded, skip_after_degraded=cfg.learned.skip_after_degraded)
     return cfg.frontend
 
 
@@ -173,7 +175,7 @@ class Odometry:
         self.cfg = config or OdometryConfig()
         self.K = np.asarray(camera.K, dtype=float)
         self.T_bs = np.asarray(camera.T_BS, dtype=float)
-        self.offset_ns = int(round(float(getattr(camera, "time_offset_s", 0.0)) * 1e9))
+        self.offset_ns = getattr(camera, "time_offset_ns", 0)
         self.noise = imu if self.cfg.imu else None
         self.pressure_params = pressure if self.cfg.pressure else None
         self.matcher = matcher if matcher is not None else load_matcher(self.cfg.matcher or None, self.cfg.learned)
@@ -202,6 +204,7 @@ class Odometry:
         self.skipped: list[int] = []  # frames not matched since the last match: they take its tracking state
         self.last_state: str | None = None
         self._pending = None  # the newest frame, when it was skipped: finish() matches it
+        self._estimate = None  # (smoother state, key, Estimate) of the last estimate() built
         self._unkeyed = None  # the newest frame, when it was matched but made no keyframe: finish() makes one
         self.lost_run = False
         self.matched = 0
@@ -239,12 +242,19 @@ class Odometry:
         return self.estimate(new_kf)
 
     def estimate(self, new_keyframe: bool = False) -> Estimate:
+        """The current estimate; the same object while nothing it holds has changed (the IMU messages between
+        two frames, 20 per frame at 200 Hz, build none)."""
         if self.k < 0 or self.smoother is None:
             return Estimate(t=None, T_world_camera=None, keyframe=-1, state=LOST)
         est = self.smoother.estimates[self.kf.ids[-1]]
+        key = (self.kf.ids[-1], self.last_state, new_keyframe)
+        if self._estimate is not None and self._estimate[0] is est and self._estimate[1] == key:
+            return self._estimate[2]
         T = est.pose.compose(gtsam.Pose3(self.T_bs)).matrix()
-        return Estimate(t=self.kf.times[-1], T_world_camera=T, keyframe=self.kf.ids[-1],
-                        state=self.last_state or "ok", new_keyframe=new_keyframe)
+        out = Estimate(t=self.kf.times[-1], T_world_camera=T, keyframe=self.kf.ids[-1],
+                       state=self.last_state or "ok", new_keyframe=new_keyframe)
+        self._estimate = (est, key, out)  # holding est keeps its identity from being reused
+        return out
 
     # frames ------------------------------------------------------------------------------------------
     def _load(self, i: int, image):

@@ -52,6 +52,10 @@ class FrontendConfig:
     # the last frame matched against this keyframe, else of the last keyframe interval) was within 1 % on the
     # 7C survey's steady legs, and a frame matched short of the bound is a second match for one keyframe
     skip_parallax_margin: float = 0.97
+    kf_when_degraded: bool = True  # a degraded track makes a keyframe (not sooner than kf_min_interval_s)
+    # frames may be skipped after a degraded track (never after a lost one); learned matchers take
+    # learned.kf_when_degraded and learned.skip_after_degraded
+    skip_after_degraded: bool = False
 
 
 @dataclass
@@ -252,7 +256,8 @@ class KeyframeTracker:
         dt = t - self.kf_time
         rate = self.match_rate if self.match_rate is not None else self.parallax_rate
         due = (c.max_skipped_frames <= 0 or self.skipped >= c.max_skipped_frames or rate is None
-               or last_state not in (None, OK) or dt >= c.kf_max_interval_s * c.skip_parallax_margin
+               or last_state not in ((None, OK, DEGRADED) if c.skip_after_degraded else (None, OK))
+               or dt >= c.kf_max_interval_s * c.skip_parallax_margin
                or rate * dt >= c.skip_parallax_margin * c.kf_parallax_frac * self.width)
         self.skipped = 0 if due else self.skipped + 1
         return due
@@ -271,4 +276,4 @@ class KeyframeTracker:
             return True
         if self.best_inliers and track.num_inliers < c.kf_min_overlap * self.best_inliers:
             return True
-        return track.state == DEGRADED
+        return c.kf_when_degraded and track.state == DEGRADED

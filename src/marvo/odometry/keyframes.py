@@ -74,7 +74,7 @@ class KeyframeLog:
             "keyframe": k, "frame": frame, "t": t, "state": track.state, "matches": track.num_matches,
             "inliers": track.num_inliers, "coverage": round(track.coverage, 4),
             "parallax_px": round(track.parallax_px, 2),
-            "covariance_scale": None if cons is None else round(adaptive_variance_scale(track.inlier_confidence, track.coverage, self.constraint_cfg), 4),
+            "covariance_scale": None if cons is None else round(cons.variance_scale, 4),
             "direction_used": None if cons is None else cons.use_direction,
             "scale_log_ratio": None if cons is None or cons.log_ratio is None else round(cons.log_ratio, 5),
             "match_ms": round(track.match_ms, 2), "backend_ms": None if backend_ms is None else round(backend_ms, 3),
@@ -108,7 +108,8 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
                             sigma_dir=np.radians(cc.base_sigma_dir_deg) * sd
                             * max(1.0, cc.reference_parallax_px / max(track.parallax_px, 1e-3)),
                             use_direction=has_direction,
-                            stationary=track.t is None and track.parallax_px < cfg.stationary_parallax_px)
+                            stationary=track.t is None and track.parallax_px < cfg.stationary_parallax_px,
+                            variance_scale=var)
     points = None
     if cons.use_direction:
         d_prev, d_new, ok = unit_baseline_depths(track.kf_points, track.frame_points, track.R, track.t, K)

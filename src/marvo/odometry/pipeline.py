@@ -116,8 +116,7 @@ def _run(seq: Sequence, sequence_path, out: Path, cfg: OdometryConfig, matcher_o
         raise MarvoError(f"{sequence_path}: the sequence has no camera frames; check cam0/data.csv")
     faults = Faults()
     # the frames on the IMU's clock (Kalibr's timeshift_cam_imu): every output is stamped on it
-    offset_ns = int(round(float(seq.cam0.time_offset_s) * 1e9))
-    times = (seq.timestamps_ns.astype(np.int64) + offset_ns).astype(np.float64) * 1e-9
+    times = (seq.timestamps_ns.astype(np.int64) + seq.cam0.time_offset_ns).astype(np.float64) * 1e-9
 
     noise = imu_noise(seq) if cfg.imu else None
     if cfg.imu and noise is None:

@@ -58,6 +58,7 @@ class VisualConstraint:
     log_ratio: float | None = None
     ratio_sigma: float = 0.1
     previous_constraint: int | None = None
+    variance_scale: float = 1.0  # the adaptive covariance scale the sigmas hold (for the log)
 
 
 @dataclass
