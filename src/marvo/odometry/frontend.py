@@ -249,7 +249,8 @@ class KeyframeTracker:
     def wants_match(self, t: float, last_state: str | None) -> bool:
         """Whether the frame at time ``t`` is worth matching: False while the parallax extrapolated to it stays
         under ``skip_parallax_margin`` of the keyframe bound, for at most ``max_skipped_frames`` frames in a
-        row, and never after a track that was not ``ok`` or near the longest keyframe interval. The parallax
+        row, and never after a track that was not ``ok`` (with ``skip_after_degraded``: that was lost) or near
+        the longest keyframe interval. The parallax
         grows at the rate of the last frame matched against this keyframe or, before one is, of the last
         keyframe interval; with neither (no frame matched since the first keyframe) the frame is matched."""
         c = self.cfg
@@ -263,7 +264,8 @@ class KeyframeTracker:
         return due
 
     def keyframe_due(self, track: FrameTrack, t: float) -> bool:
-        """Keyframe policy: enough parallax, too little overlap left, too long since the last, or degrading."""
+        """Keyframe policy: enough parallax, too little overlap left, too long since the last, lost, or (with
+        ``kf_when_degraded``) degraded."""
         c = self.cfg
         dt = t - self.kf_time
         if dt > 0 and track.state != LOST:
