@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from kornia.feature.loftr.backbone import build_backbone
 from kornia.feature.loftr.loftr_module import FinePreprocess, LocalFeatureTransformer
-from kornia.feature.loftr.loftr_module.linear_attention import LinearAttention
+from kornia.feature.loftr.loftr_module.linear_attention import LinearAttention, _head_blocks
 from kornia.feature.loftr.utils.coarse_matching import CoarseMatching
 from kornia.feature.loftr.utils.fine_matching import FineMatching
 from kornia.feature.loftr.utils.position_encoding import PositionEncodingSine
@@ -177,9 +177,7 @@ class InferenceLinearAttention(LinearAttention):
             Z = 1 / (torch.bmm(Qh, Kh.sum(2, keepdim=True)) + self.eps)
             out = torch.bmm(Qh, torch.bmm(Kh, Vh)) * Z * v_length
             return out.view(n, heads, length, dim_v).permute(0, 2, 1, 3).contiguous()
-        head_q = torch.arange(heads, device=Q.device).repeat_interleave(dim)
-        block = head_q[:, None] == torch.arange(heads, device=Q.device).repeat_interleave(dim_v)[None]
-        head_of = head_q[:, None] == torch.arange(heads, device=Q.device)[None]
+        block, head_of = _head_blocks(heads, dim, dim_v, Q.device)  # kornia's masks (kornia is pinned)
         Qf, Kf = Q.reshape(n, length, heads * dim), K.reshape(n, v_length, heads * dim)
         KV = (Kf.transpose(1, 2) @ values.reshape(n, v_length, heads * dim_v)).masked_fill(~block, 0)
         Z = 1 / (Qf @ Kf.sum(dim=1)[:, :, None].masked_fill(~head_of, 0) + self.eps)  # (N, L, H)

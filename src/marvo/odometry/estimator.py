@@ -204,7 +204,7 @@ class Odometry:
         self.skipped: list[int] = []  # frames not matched since the last match: they take its tracking state
         self.last_state: str | None = None
         self._pending = None  # the newest frame, when it was skipped: finish() matches it
-        self._estimate = None  # (smoother state, key, Estimate) of the last estimate() built
+        self._estimate = None  # (the newest keyframe's pose, key, Estimate) of the last estimate() built
         self._unkeyed = None  # the newest frame, when it was matched but made no keyframe: finish() makes one
         self.lost_run = False
         self.matched = 0
@@ -246,14 +246,14 @@ class Odometry:
         two frames, 20 per frame at 200 Hz, build none)."""
         if self.k < 0 or self.smoother is None:
             return Estimate(t=None, T_world_camera=None, keyframe=-1, state=LOST)
-        est = self.smoother.estimates[self.kf.ids[-1]]
+        pose = self.smoother.estimates[self.kf.ids[-1]].pose  # a new object at every smoother read-back
         key = (self.kf.ids[-1], self.last_state, new_keyframe)
-        if self._estimate is not None and self._estimate[0] is est and self._estimate[1] == key:
+        if self._estimate is not None and self._estimate[0] is pose and self._estimate[1] == key:
             return self._estimate[2]
-        T = est.pose.compose(gtsam.Pose3(self.T_bs)).matrix()
+        T = pose.compose(gtsam.Pose3(self.T_bs)).matrix()
         out = Estimate(t=self.kf.times[-1], T_world_camera=T, keyframe=self.kf.ids[-1],
                        state=self.last_state or "ok", new_keyframe=new_keyframe)
-        self._estimate = (est, key, out)  # holding est keeps its identity from being reused
+        self._estimate = (pose, key, out)  # holding the pose keeps its identity from being reused
         return out
 
     # frames ------------------------------------------------------------------------------------------

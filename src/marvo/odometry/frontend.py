@@ -250,9 +250,9 @@ class KeyframeTracker:
         """Whether the frame at time ``t`` is worth matching: False while the parallax extrapolated to it stays
         under ``skip_parallax_margin`` of the keyframe bound, for at most ``max_skipped_frames`` frames in a
         row, and never after a track that was not ``ok`` (with ``skip_after_degraded``: that was lost) or near
-        the longest keyframe interval. The parallax
-        grows at the rate of the last frame matched against this keyframe or, before one is, of the last
-        keyframe interval; with neither (no frame matched since the first keyframe) the frame is matched."""
+        the longest keyframe interval. The parallax grows at the rate of the last frame matched against this
+        keyframe or, before one is, of the last keyframe interval; with neither (no frame matched since the
+        first keyframe) the frame is matched."""
         c = self.cfg
         dt = t - self.kf_time
         rate = self.match_rate if self.match_rate is not None else self.parallax_rate
