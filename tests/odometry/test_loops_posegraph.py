@@ -141,9 +141,10 @@ def test_pose_graph_loop_edge_pulls_the_drifted_square_closed():
     np.testing.assert_allclose(g2.poses[:, :2], est[:, :2, 3], atol=1e-9)
     np.testing.assert_allclose(aside[:, 0], est[:, 2, 3], atol=1e-9)
     end_before = np.linalg.norm(est[-1][:3, 3] - truth[-1][:3, 3])
-    # the pgo room's LM and its default (RL-PGO's own behaviour is exercised by the pgo tests)
+    # the pgo room's LM and its default (RL-PGO's own behaviour is exercised by the pgo tests); the square's
+    # yaw drift is 8 times what its odometry edges' sigma allows, so the consistency check is off here
     for kwargs in ({"method": "lm"}, {"method": "default"}):
-        opt, info = optimise_pose_graph(graph, None, np.eye(4), None, **kwargs)
+        opt, info = optimise_pose_graph(graph, None, np.eye(4), None, inlier_probability=None, **kwargs)
         end_after = np.linalg.norm(opt[-1][:3, 3] - truth[-1][:3, 3])
         assert end_after < 0.3 * end_before, info
         # the report: the drift's orientation cost and F before, both far lower after
@@ -171,8 +172,71 @@ def test_depth_factors_keep_the_pressure_depth_when_a_loop_pulls_z():
     graph = build_pose_graph(list(range(n)), truth, [loop])
     depth = SimpleNamespace(lever_arm=np.zeros(3), sigma=0.01)
     kf_z = list(truth[:, 2, 3])
-    free, _ = optimise_pose_graph(graph, None, np.eye(4), None, method="lm")
-    held, info = optimise_pose_graph(graph, kf_z, np.eye(4), depth, method="lm")
+    free, _ = optimise_pose_graph(graph, None, np.eye(4), None, method="lm", inlier_probability=None)
+    held, info = optimise_pose_graph(graph, kf_z, np.eye(4), depth, method="lm", inlier_probability=None)
     assert info["depth_factors"] == n
     assert np.abs(free[:, 2, 3] - truth[:, 2, 3]).max() > 0.1
     assert np.abs(held[:, 2, 3] - truth[:, 2, 3]).max() < 0.03
+
+
+def _drifted_survey(n_leg=12, legs=4, spacing=2.0, step=0.5, yaw_drift=2e-4, seed=0):
+    """Camera poses (down-looking, heading along +-x) of a lawn-mower survey and an estimate whose yaw drifts
+    ``yaw_drift`` rad a keyframe and whose steps carry 1 % noise: the drift the odometry edges' sigmas allow."""
+    rng = np.random.default_rng(seed)
+    truth = []
+    for leg in range(legs):
+        for k in range(n_leg):
+            x = k * step if leg % 2 == 0 else (n_leg - 1 - k) * step
+            truth.append(_camera(x, leg * spacing, 0.0 if leg % 2 == 0 else np.pi).matrix())
+        if leg < legs - 1:  # the turn to the next leg
+            x = (n_leg - 1) * step if leg % 2 == 0 else 0.0
+            truth.append(_camera(x, leg * spacing + spacing / 2, np.pi / 2 if leg % 2 == 0 else -np.pi / 2).matrix())
+    truth = np.array(truth)
+    est = [truth[0]]
+    for a in range(1, len(truth)):
+        rel = np.linalg.inv(truth[a - 1]) @ truth[a]
+        rel[:3, 3] *= 1.0 + 0.01 * rng.standard_normal()
+        est.append(est[-1] @ gtsam.Pose3(gtsam.Rot3.Rz(yaw_drift), np.zeros(3)).matrix() @ rel)
+    return truth, np.array(est)
+
+
+def _revisit(truth, i, j, cfg, error_m=0.0):
+    """A verified cross-leg loop as ``verify_loop`` makes it: the measured direction (optionally pushed
+    ``error_m`` across it, as matches on a repeated pattern do), the estimate's length, the loop information."""
+    T_ij = np.linalg.inv(truth[i]) @ truth[j]
+    t = T_ij[:3, 3].copy()
+    if error_m:
+        across = np.cross(t, T_ij[:3, :3] @ np.array([0.0, 0.0, 1.0]))
+        t = t + error_m * across / np.linalg.norm(across)
+        t *= np.linalg.norm(T_ij[:3, 3]) / np.linalg.norm(t)
+    T_ij[:3, 3] = t
+    return LoopClosure(i=i, j=j, T_ij=T_ij, information=loop_information(t, float(np.linalg.norm(t)), cfg, T_ij[:3, :3]),
+                       inliers=100, appearance=1.0)
+
+
+def _ate(est, truth):
+    return float(np.sqrt(np.mean(np.sum((est[:, :3, 3] - truth[:, :3, 3]) ** 2, axis=1))))
+
+
+def test_a_loop_whose_direction_is_wrong_is_dropped_and_cannot_wreck_the_map():
+    """Six true cross-leg loops and two whose measured direction puts the revisit 0.9 m aside (the 5-minute
+    survey's worst true-place loops were 0.85-1.04 m off): with the consistency check the two are dropped and
+    the ATE stays within 10 % of the ATE with the true loops alone; without it the ATE grows several-fold."""
+    truth, est = _drifted_survey()
+    cfg = LoopConfig()
+    n_leg, n = 12, len(truth)
+    leg = lambda k, i: k * (n_leg + 1) + i  # noqa: E731  keyframe i of leg k (13 keyframes a leg with its turn)
+    pairs = [(leg(0, i), leg(1, n_leg - 1 - i)) for i in (2, 6, 9)] + [(leg(1, i), leg(2, n_leg - 1 - i)) for i in (3, 8)]
+    pairs += [(leg(2, 5), leg(3, n_leg - 1 - 5))]
+    good = [_revisit(truth, i, j, cfg) for i, j in pairs]
+    bad = [_revisit(truth, leg(0, 4), leg(1, n_leg - 1 - 4), cfg, error_m=0.9),
+           _revisit(truth, leg(2, 9), leg(3, n_leg - 1 - 9), cfg, error_m=0.9)]
+    assert max(lc.j for lc in good + bad) < n
+    ids = list(range(n))
+    ate_good = _ate(optimise_pose_graph(build_pose_graph(ids, est, good, imu=True), None, np.eye(4), None, method="lm")[0], truth)
+    graph = build_pose_graph(ids, est, good + bad, imu=True)
+    robust, info = optimise_pose_graph(graph, None, np.eye(4), None, method="lm")
+    wrecked, _ = optimise_pose_graph(graph, None, np.eye(4), None, method="lm", inlier_probability=None)
+    assert sorted(map(tuple, info["rejected_loops"])) == sorted((lc.i, lc.j) for lc in bad), info["rejected_loops"]
+    assert _ate(robust, truth) <= 1.1 * ate_good, (_ate(robust, truth), ate_good)
+    assert _ate(wrecked, truth) > 2.0 * ate_good, (_ate(wrecked, truth), ate_good)

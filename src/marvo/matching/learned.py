@@ -70,6 +70,17 @@ class LearnedMatcher(Matcher):
             use_batch_statistics(self.model)
         self.size = tuple(resolution or meta.get("working_size") or model.conf["image_size"])
 
+    def with_joint_encoding(self) -> "LearnedMatcher":
+        """The same model encoding the two images of each pair together, as it was trained: with batch
+        statistics they then share the backbone's normalisation. Loop verification takes it: on the 5-minute 7C
+        survey's cross-leg revisits, images encoded each on its own put 4 of 7 loop directions 10-25 deg off
+        with 60-70 % inliers, encoded together 0.0-0.3 deg (docs/odometry.md, "Loops over a long survey")."""
+        import copy
+
+        other = copy.copy(self)
+        other.encode_separately = False
+        return other
+
     @classmethod
     def from_shipped(cls, model: str, preset: str = "small", weights: str | Path | None = None, **kw) -> "LearnedMatcher":
         """The weights shipped in the package for ``model`` (or the file ``weights``)."""

@@ -477,7 +477,10 @@ class Odometry:
                 depth = self._depth_sensor()
                 graph = build_pose_graph(kf.ids, kf_T_cam, loops, self.cfg.pose_graph, imu=self.noise is not None)
                 kf_depths = [depth.z_at(t) for t in kf_t] if depth is not None else None
-                kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_depths, self.T_bs, depth)
+                kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_depths, self.T_bs, depth,
+                                                         inlier_probability=self.cfg.pose_graph.loop_inlier_probability)
+                dropped = {tuple(e) for e in pgo_info["rejected_loops"]}
+                loops = [lc for lc in loops if (lc.i, lc.j) not in dropped]
         times = np.asarray(self.frame_t)
         frame_T = interpolate_poses(kf_t, kf_T_cam, times)
         self.cost_s["loops_and_pgo"] = time.perf_counter() - t_loops

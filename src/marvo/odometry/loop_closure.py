@@ -230,6 +230,8 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
     prepare = prepare or (lambda image: image)
     if hasattr(matcher, "with_ratio"):
         matcher = matcher.with_ratio(cfg.classical_ratio)
+    if getattr(matcher, "encode_separately", False):
+        matcher = matcher.with_joint_encoding()
     times = np.asarray(kf.times)
     loops = []
     # the estimate's path length from the first keyframe, for the drift a loop's direction check allows

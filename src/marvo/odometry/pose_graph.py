@@ -7,6 +7,7 @@ the verified loops. The SE(2) projection keeps x, y, yaw; roll, pitch and z are 
 from __future__ import annotations
 
 import logging
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -31,6 +32,10 @@ class PoseGraphConfig:
     odom_sigma_rot_imu_deg: float = 0.02
     odom_sigma_trans_base_m: float = 0.01  # translation sigma of an edge: base ...
     odom_sigma_trans_frac: float = 0.02  # ... plus this share of the edge's length
+    # loops that the odometry and the other loops cannot explain are dropped before the optimisation: GNC with
+    # a truncated least-squares loss (``pgo.solvers.gnc_weights_3d``), each loop an inlier while its chi2
+    # stays below the chi-square quantile at this probability; None keeps every verified loop
+    loop_inlier_probability: float | None = 0.99
 
 
 def _to7(T: np.ndarray) -> np.ndarray:
@@ -110,17 +115,21 @@ def write_pose_graphs(out: Path, graph: PoseGraph3D) -> None:
 
 
 def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray, depth,
-                        method: str = "default") -> tuple[np.ndarray, dict]:
-    """Optimised keyframe camera poses (N,4,4) and what was done.
+                        method: str = "default", inlier_probability: float | None = 0.99) -> tuple[np.ndarray, dict]:
+    """Optimised keyframe camera poses (N,4,4) and what was done, for a graph of ``build_pose_graph`` (its
+    first N-1 edges the odometry, the rest loops).
 
     The pgo room's ``optimize_3d`` (RL-PGO and its candidates) with the pressure readings as
     depth factors in its SE(3) refinement, so closing a loop cannot bend the depth profile the pressure
     sensor measured (without them a loop on the 60 s 7C survey took its vertical RMSE from 3 mm to 47 mm).
+    First the loops that the odometry and the other loops cannot explain are dropped
+    (``PoseGraphConfig.loop_inlier_probability``; ``inlier_probability`` None keeps them all); the info's
+    ``rejected_loops`` lists them as keyframe position pairs.
     """
     from marvo.odometry.factors import depth_factor
     from marvo.pgo.optimize import optimize_3d
     from marvo.pgo.se2 import wrap_angle
-    from marvo.pgo.solvers import chi2_3d
+    from marvo.pgo.solvers import chi2_3d, gnc_weights_3d
 
     extra = None
     if kf_z is not None and depth is not None:
@@ -132,6 +141,17 @@ def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray,
                 # Gaussian, not Huber: the readings are spike-filtered means, and a Huber depth factor
                 # yields to a firm loop edge (a 0.5 m wrong loop in z moved a keyframe 0.46 m with Huber)
                 extra.add(depth_factor(a, z, lever_cam, gtsam.noiseModel.Isotropic.Sigma(1, depth.sigma)))
+    rejected = []
+    loop = np.arange(graph.num_edges) >= graph.num_poses - 1
+    if inlier_probability is not None and loop.any():
+        # without the depth factors, Python factors that GNC cannot copy: they join the optimisation below
+        keep = ~loop | (gnc_weights_3d(graph, loop, probability=inlier_probability) >= 0.5)
+        rejected = graph.edges[~keep].tolist()
+        if rejected:
+            log.info("loop closures: %d of %d dropped as inconsistent with the odometry and the other loops",
+                     len(rejected), int(loop.sum()))
+        graph = dataclasses.replace(graph, edges=graph.edges[keep], measurements=graph.measurements[keep],
+                                    information=graph.information[keep])
     result = optimize_3d(graph, method, extra=extra)
     after = graph.with_poses(np.asarray(result.poses))
     T0, T1 = _from7(graph.poses), _from7(after.poses)
@@ -142,7 +162,7 @@ def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray,
         "F_before": chi2_3d(graph, None, extra), "F_after": float(result.cost),
         "oc_log_before": se2_oc_log(graph), "oc_log_after": se2_oc_log(after),
         "rl": result.rl, "candidates": result.candidates, "planar_candidates": result.planar_candidates,
-        "stages": result.stages, "winner": result.winner,
+        "stages": result.stages, "winner": result.winner, "rejected_loops": rejected,
         "max_yaw_change_deg": float(dyaw.max()), "max_shift_m": float(np.linalg.norm(T1[:, :3, 3] - T0[:, :3, 3], axis=1).max())}
 
 

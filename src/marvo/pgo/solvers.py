@@ -287,6 +287,27 @@ def lm_3d(graph: PoseGraph3D, poses: np.ndarray | None = None, max_iterations: i
     return _solve_3d("lm", graph, poses, max_iterations, extra)
 
 
+def gnc_weights_3d(graph: PoseGraph3D, uncertain: np.ndarray, poses: np.ndarray | None = None,
+                   extra: gtsam.NonlinearFactorGraph | None = None, probability: float = 0.99) -> np.ndarray:
+    """(E,) weights in [0, 1] of the graph's edges from GTSAM's graduated non-convexity with a truncated least
+    squares loss (Yang et al. 2020, "Graduated Non-Convexity for Robust Spatial Perception"): the edges not
+    ``uncertain`` (and ``extra``) are known inliers, an uncertain edge is an inlier while its chi2 stays
+    below its dimension's chi-square quantile at ``probability``. Weight 1 marks an inlier, 0 an outlier."""
+    uncertain = np.asarray(uncertain, bool)
+    poses = graph.poses if poses is None else poses
+    if not uncertain.any():
+        return np.ones(len(graph.edges))
+    fg = _with_prior_3d(graph, poses[0], extra)
+    params = gtsam.GncLMParams(gtsam.LevenbergMarquardtParams())
+    params.setLossType(gtsam.GncLossType.TLS)
+    # the edges come first in the factor graph, then the prior and the extra factors
+    params.setKnownInliers([k for k in range(fg.size()) if k >= len(uncertain) or not uncertain[k]])
+    optimizer = gtsam.GncLMOptimizer(fg, _values_3d(poses), params)
+    optimizer.setInlierCostThresholdsAtProbability(probability)
+    optimizer.optimize()
+    return np.asarray(optimizer.getWeights(), float)[: len(uncertain)]
+
+
 def _rotation_information_3d(info: np.ndarray) -> np.ndarray:
     """The rotation block of a g2o (t, R)-ordered SE(3) information."""
     return info[3:, 3:]
