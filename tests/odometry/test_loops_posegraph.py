@@ -87,6 +87,53 @@ def test_a_yaw_measured_loop_is_checked_against_the_estimate_only_as_far_as_the_
     assert verify_loop(img_i, img_j, Ti.matrix(), Tj_est, get_matcher("orb"), K, LoopConfig(), path_m=1.0) is None
 
 
+class _GivenMatches:
+    """A matcher that returns fixed matches, whatever the images."""
+
+    rotation_invariant = True
+
+    def __init__(self, k0, k1):
+        self.result = {"keypoints0": k0, "keypoints1": k1, "confidence": np.ones(len(k0))}
+
+    def match(self, img0, img1):
+        return self.result
+
+
+def _project(T_ij: np.ndarray, X_i: np.ndarray) -> np.ndarray:
+    """Pixels in camera j of points given in camera i."""
+    X_j = (np.linalg.inv(T_ij) @ np.c_[X_i, np.ones(len(X_i))].T).T[:, :3]
+    x = X_j @ K.T
+    return x[:, :2] / x[:, 2:]
+
+
+def test_a_loop_whose_matches_hold_two_directions_is_refused():
+    """A cross-leg revisit 2.4 m apart over a rippled seabed: besides the true matches, a second set is
+    shifted by one ripple wavelength (the other camera 0.3 m aside, 7 deg off in direction). With the rival
+    set at 80 % of the true one's size the images cannot tell the two directions apart and the loop is
+    refused; at 30 % (chance consensus) it stands, with the true direction."""
+    rng = np.random.default_rng(3)
+    Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(2.4, 0.0, np.pi).matrix()
+    T_ij = np.linalg.inv(Ti) @ Tj
+    T_alias = np.linalg.inv(Ti) @ _camera(2.4, 0.3, np.pi).matrix()
+
+    def points(n):
+        return np.c_[rng.uniform(-1.2, 1.2, (n, 2)), np.full(n, 2.9) + rng.normal(0, 0.02, n)]
+
+    X_true, X_alias = points(150), points(120)
+    noise = lambda n: rng.normal(0, 0.3, (n, 2))  # noqa: E731
+    k0 = np.r_[_project(np.eye(4), X_true), _project(np.eye(4), X_alias), rng.uniform(0, 160, (60, 2))]
+    k1 = np.r_[_project(T_ij, X_true) + noise(150), _project(T_alias, X_alias) + noise(120), rng.uniform(0, 160, (60, 2))]
+    img = np.zeros((H, W), np.uint8)
+    t_true = T_ij[:3, 3]
+    cfg = LoopConfig()
+    assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0) is None
+    few = np.r_[np.arange(150), 150 + np.arange(36), 270 + np.arange(60)]  # the rival set at 30 %
+    got = verify_loop(img, img, Ti, Tj, _GivenMatches(k0[few], k1[few]), K, cfg, path_m=30.0)
+    assert got is not None
+    t = got[0][:3, 3]
+    assert np.degrees(np.arccos(t @ t_true / np.linalg.norm(t) / np.linalg.norm(t_true))) < 1.0
+
+
 def test_odometry_edges_take_the_gyro_rotation_sigma_with_an_imu():
     truth, _ = _square_loop()
     cfg = PoseGraphConfig()

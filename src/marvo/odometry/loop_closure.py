@@ -67,6 +67,14 @@ class LoopConfig:
     # that drift allows (ungated where the drift may exceed the offset): on the 60 s 7C loop the learned
     # front end's one loop across passes (2.7 m, 81 deg off) then goes, the 38 revisits 0.06-0.46 m apart stay
     drift_per_path: float = 0.03
+    # periodic seabeds (ripples) give a second consensus of matches shifted by a wavelength: when the matches
+    # that miss the measured direction hold another direction that the check below would accept too, with at
+    # least this share of the measured one's inliers and more than ``ambiguous_apart_deg`` away, the images
+    # cannot tell the two apart and the loop is refused. On the 5-minute 7C survey 8 of 25 loops had such a
+    # rival (67-84 % of the inliers, 6-21 deg away), and in 5 of them the rival was the true direction
+    # (docs/odometry.md, "Loops over a long survey")
+    ambiguous_share: float = 0.5
+    ambiguous_apart_deg: float = 4.0
 
 
 @dataclass
@@ -158,6 +166,18 @@ def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_
     return best
 
 
+def _rival_direction(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray,
+                     cfg: LoopConfig) -> np.ndarray | None:
+    """The direction (camera i, as ``-R^T t``) that the matches outside the measured direction's inliers
+    support, if it has ``cfg.ambiguous_share`` of those inliers and lies ``cfg.ambiguous_apart_deg`` away."""
+    inl = sampson_px(k0, k1, R, t, K) < 1.0
+    t2, inl2 = translation_given_rotation(k0[~inl], k1[~inl], R, K, 1.0)
+    if t2 is None or inl2.sum() < cfg.ambiguous_share * inl.sum():
+        return None
+    u, u2 = -R.T @ np.ravel(t), -R.T @ np.ravel(t2)
+    return u2 if angle_between_deg(u, u2) > cfg.ambiguous_apart_deg else None
+
+
 def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
                 cfg: LoopConfig, lens=None, path_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate
@@ -211,6 +231,11 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
         if sigma_yaw is not None:
             allowed = 180.0 if drift >= length else allowed + float(np.degrees(np.arcsin(drift / length)))
         if angle_between_deg(u, T_est[:3, 3]) > allowed:
+            return None
+        rival = _rival_direction(k0, k1, R, t, K, cfg)
+        if rival is not None and angle_between_deg(rival, T_est[:3, 3]) <= allowed:
+            log.debug("loop candidate refused: a second direction %.1f deg away is as well supported",
+                      angle_between_deg(rival, u))
             return None
         t = u * length
     else:
