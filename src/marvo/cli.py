@@ -99,6 +99,14 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--imu-grade", choices=_imu_grades(), default="adis16448",
                    help="the IMU part: EuRoC's ADIS16448 (default), or a navigation (HG9900), tactical (HG1700) or "
                         "MEMS (MTi-1) part; docs/simulator.md has their noise and bias figures")
+    s.add_argument("--seabed-depth", type=float, default=15.0,
+                   help="water depth of the seabed in metres, 2-200 (default 15); shallow dives show --caustics")
+    s.add_argument("--caustics", action="store_true",
+                   help="sunlight caustics of the surface waves on the seabed's daylight, fading with depth and turbidity")
+    s.add_argument("--snow", type=float, default=0.0, metavar="DENSITY",
+                   help="marine snow, particles per cubic metre (default 0: none), lit by the lamps and the daylight")
+    s.add_argument("--exposure-ms", type=float, default=0.0, metavar="MS",
+                   help="shutter time in ms: motion blur over the exposure (default 0: none)")
     s.add_argument("--overwrite", action="store_true", help="replace a sequence already in OUT (default: refuse)")
     _handler(s, "marvo.commands.synth:dive_command")
     s = synth.add_parser("underwater", help="turn in-air RGB-D frames into underwater frames (SyreaNet-style)")

@@ -28,6 +28,10 @@ from marvo.sim.trajectory import TrajectoryState, make_trajectory
 #: first timestamp of every simulated dive (2023-11-14, a plausible clock; readers see nanoseconds)
 T0_NS = 1_700_000_000_000_000_000
 _IMU_CHUNK = 4000  # samples of trajectory state evaluated at a time (20 s at 200 Hz)
+#: --snow above this (particles per cubic metre) is refused: every frame would be a wall of particles
+MAX_SNOW_PER_M3 = 20000.0
+#: the vehicle (body origin) must stay this far below the surface
+MIN_VEHICLE_DEPTH_M = 0.5
 
 
 def body_to_world(state: TrajectoryState) -> np.ndarray:
@@ -58,7 +62,8 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
                resolution=(640, 480), rate: float = 10.0, camera: str = "down", progress: bool = True,
                altitude: float | None = None, lights: str = "none", lamp_power: float = 20.0, daylight: float = 1.0,
                overwrite: bool = False, compression: str = "none", quality: int = 85,
-               imu_grade: str = "adis16448") -> Path:
+               imu_grade: str = "adis16448", caustics: bool = False, snow: float = 0.0, exposure_ms: float = 0.0,
+               seabed_depth: float = 15.0) -> Path:
     """Simulate a dive into the sequence folder ``out``; returns its path.
 
     ``altitude`` (m) replaces the drawn survey altitude; ``lights`` (``none``, ``spot``, ``pair``) fixes
@@ -68,7 +73,11 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     refused unless ``overwrite``, which deletes it first (its old frames would stay beside the new ones).
     ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), as a vehicle's recorder
     does; the water fields stay those of the uncompressed image formation. ``imu_grade`` picks the IMU part
-    (``sim.imu.IMU_GRADES``: ``adis16448``, EuRoC's, or a ``navigation``, ``tactical`` or ``mems`` part)."""
+    (``sim.imu.IMU_GRADES``: ``adis16448``, EuRoC's, or a ``navigation``, ``tactical`` or ``mems`` part).
+    ``caustics`` lays the sunlight caustics of surface waves on the seabed's daylight (``sim.caustics``; they
+    fade with depth: a shallow ``seabed_depth``, in metres, shows them); ``snow`` is the marine snow's density
+    in particles per cubic metre (``sim.snow``); ``exposure_ms`` the shutter time, over which each frame is
+    motion-blurred (``sim.motion_blur``; the frame's timestamp is the middle of its exposure)."""
     from marvo.sim.lights import check_rig, light_rig
 
     lamps = light_rig(lights, float(lamp_power))
@@ -81,9 +90,19 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
         raise MarvoError(f"--quality {quality}: a JPEG quality is an integer from 1 to 100")
     if imu_grade not in IMU_GRADES:
         raise MarvoError(f"--imu-grade {imu_grade!r}: use one of {', '.join(IMU_GRADES)}")
+    if not (np.isfinite(snow) and 0.0 <= snow <= MAX_SNOW_PER_M3):
+        raise MarvoError(f"--snow {snow}: a density in particles per cubic metre, from 0 (none) to {MAX_SNOW_PER_M3:g}")
+    frame_ms = 1e3 / float(rate) if np.isfinite(rate) and rate > 0 else np.inf
+    if not (np.isfinite(exposure_ms) and 0.0 <= exposure_ms <= frame_ms):
+        raise MarvoError(f"--exposure-ms {exposure_ms}: a shutter time from 0 (no motion blur) to the frame period "
+                         f"({frame_ms:g} ms at --rate {rate:g})")
+    if not (np.isfinite(seabed_depth) and 2.0 <= seabed_depth <= 200.0):
+        raise MarvoError(f"--seabed-depth {seabed_depth}: use 2 to 200 m below the surface")
     options = {"altitude": None if altitude is None else float(altitude), "lights": lights,
                "lamp_power": float(lamp_power), "daylight": float(daylight), "compression": compression,
-               "quality": int(quality) if compression != "none" else None, "imu_grade": imu_grade}
+               "quality": int(quality) if compression != "none" else None, "imu_grade": imu_grade,
+               "caustics": bool(caustics), "snow": float(snow), "exposure_ms": float(exposure_ms),
+               "seabed_depth": float(seabed_depth)}
     with single_torch_thread():
         return _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera, progress, lamps, options,
                            overwrite)
@@ -117,8 +136,9 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
     rig = CameraRig(camera, width, height, float(rate))
     seconds = float(seconds)
     streams = _streams(seed)
-    scene = Seafloor(seed)
+    scene = Seafloor(seed, seabed_depth_m=options["seabed_depth"])
     traj = make_trajectory(trajectory, scene, seconds, seed, camera, options["altitude"])
+    _check_submerged(traj, seconds, options["seabed_depth"])
     drawn = sample_water(streams["water"], water, nominal_range_m=None)
     if options["daylight"] != 1.0:
         from dataclasses import replace
@@ -141,15 +161,41 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
         depth_true = baro.sensor_depth(traj.state(_seconds(t_p)))
         writer.write_pressure(t_p, baro.pressure(depth_true, offset_pa, streams["pressure"]), baro.sensor_yaml())
         t_cam = sample_times_ns(seconds, rig.rate_hz)
+        effects = _effects_of(seed, water_params, options)
+
+        def camera_pose(t: float) -> np.ndarray:
+            return body_to_world(traj.state(np.array([t])))[0] @ rig.T_BS
+
         for t_ns in progress_bar(t_cam, desc=f"rendering {out.name}", unit="frame", disable=not progress):
-            T_WC = body_to_world(traj.state(_seconds([t_ns])))[0] @ rig.T_BS
-            view = render_view(scene, T_WC, rig.K, width, height, water_params, rng=streams["image"], lamps=lamps)
+            t_s = float(_seconds(t_ns))
+            view = render_view(scene, camera_pose(t_s), rig.K, width, height, water_params, rng=streams["image"],
+                               lamps=lamps, time_s=t_s, pose_at=camera_pose, **effects)
             fields = {k: view[k] for k in ("beta", "B_inf", "range", "illumination", "backscatter") if k in view}
             rgb = record(view["rgb"], options["compression"], options["quality"])
             writer.add_frame(int(t_ns), rgb, view["depth"], fields)
     _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa,
-                     scene, options)
+                     scene, options, effects)
     return out
+
+
+def _check_submerged(traj, seconds: float, seabed_depth: float) -> None:
+    t = np.linspace(0.0, seconds, max(2, int(seconds) + 1))
+    top = float(traj.state(t).p[:, 2].max())
+    if top > -MIN_VEHICLE_DEPTH_M:
+        raise MarvoError(f"--seabed-depth {seabed_depth:g}: the vehicle would rise to {-top:.1f} m depth, less than "
+                         f"{MIN_VEHICLE_DEPTH_M} m; use a deeper seabed or a lower --altitude")
+
+
+def _effects_of(seed: int, water, options: dict) -> dict:
+    """``render_view``'s effect arguments for the dive's options: the sea state of the caustics, the snow,
+    the shutter time (each drawn from its own stream of the seed)."""
+    from marvo.sim.caustics import Caustics
+    from marvo.sim.render import SUN_DIRECTION
+    from marvo.sim.snow import MarineSnow
+
+    return {"caustics": Caustics.draw(seed, water, SUN_DIRECTION) if options["caustics"] else None,
+            "snow": MarineSnow.draw(seed, options["snow"]) if options["snow"] > 0 else None,
+            "exposure_s": 1e-3 * options["exposure_ms"]}
 
 
 def _metered_water(water, scene: Seafloor, traj, rig: CameraRig, lamps: tuple = ()):
@@ -193,7 +239,7 @@ def _write_inertial(writer, traj, noise: SimulatedImu, rng: np.random.Generator,
 
 
 def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, rate, camera, traj, offset_pa, scene,
-                     options) -> None:
+                     options, effects=None) -> None:
     record = {
         "generator": "marvo synth dive",
         "arguments": {"seconds": seconds, "seed": int(seed), "water": water.type_name, "trajectory": trajectory,
@@ -209,4 +255,13 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
                   "W": np.asarray(water.W).tolist(), "exposure": float(water.exposure)},
         "truth": {"pressure_offset_pa": offset_pa},
     }
+    drawn = {}
+    if effects and effects["caustics"] is not None:
+        c = effects["caustics"]
+        drawn["caustics"] = {"wavelengths_m": (2 * np.pi / np.linalg.norm(c.wavenumbers, axis=1)).round(4).tolist(),
+                             "contrast_at_seabed_depth": float(c.contrast(scene.seabed_depth_m))}
+    if effects and effects["snow"] is not None:
+        drawn["snow"] = {"velocity_m_s": [round(float(v), 6) for v in effects["snow"].velocity]}
+    if drawn:
+        record["effects"] = drawn
     atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))

@@ -32,6 +32,10 @@ COARSE_BLOCK = 4
 # light: a uniform sky dome plus a directional downwelling component, 25 degrees off vertical
 _SUN = np.array([np.sin(np.radians(25.0)) * np.cos(0.6), np.sin(np.radians(25.0)) * np.sin(0.6), np.cos(np.radians(25.0))])
 _SKY_SHARE = 0.55
+#: unit direction toward the sun's directional light (world, z up)
+SUN_DIRECTION = _SUN
+#: camera poses over the exposure the snow's streaks are drawn between (each particle samples them by its streak)
+SNOW_SUBFRAMES = 9
 
 
 def _check_inputs(T_wc: np.ndarray, K: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
@@ -127,7 +131,8 @@ def cast_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, heig
     rng_m[hit] = t_hit * norm[hit]
     return {"depth": depth.reshape(height, width), "range": rng_m.reshape(height, width), "hit": hit,
             "hit_x": (origin[0] + t_hit * d[:, 0]).astype(np.float32),
-            "hit_y": (origin[1] + t_hit * d[:, 1]).astype(np.float32), "window": window}
+            "hit_y": (origin[1] + t_hit * d[:, 1]).astype(np.float32),
+            "hit_z": (origin[2] + t_hit * d[:, 2]).astype(np.float32), "window": window}
 
 
 def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
@@ -136,9 +141,11 @@ def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float
     return np.clip(albedo * light[:, None], 0.0, 1.0)
 
 
-def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float):
+def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float,
+                sun_factor: np.ndarray | None = None):
     """The parts of ``shade``: albedo x detail ``(N, 3)``, the daylight shading ``(N,)`` and the unit
-    surface normals ``(N, 3)`` in world coordinates (z up)."""
+    surface normals ``(N, 3)`` in world coordinates (z up). ``sun_factor (N,)`` multiplies the sun's
+    directional share of the daylight (caustics, ``sim.caustics``); the sky's diffuse share carries none."""
     ground = HeightGround(window)
     idx, fx, fy = ground.corners(x, y)
     nx = ground.nx
@@ -149,6 +156,8 @@ def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m:
     inv = 1.0 / np.sqrt(hx * hx + hy * hy + 1.0)
     nz = inv
     lambert = np.maximum((-hx * _SUN[0] - hy * _SUN[1] + _SUN[2]) * inv, 0.0) / _SUN[2]
+    if sun_factor is not None:
+        lambert = lambert * sun_factor
     light = _SKY_SHARE * 0.5 * (1.0 + nz) + (1.0 - _SKY_SHARE) * lambert
 
     gx, gy = x * ground.inv_res, y * ground.inv_res
@@ -162,7 +171,8 @@ def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m:
 
 def render_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, height: int, water=None,
                 rng: np.random.Generator | None = None, max_range: float = MAX_RANGE_M,
-                lamps: tuple = ()) -> dict[str, np.ndarray]:
+                lamps: tuple = (), *, time_s: float = 0.0, caustics=None, snow=None, exposure_s: float = 0.0,
+                pose_at=None) -> dict[str, np.ndarray]:
     """Render one view of the seafloor through water.
 
     Args:
@@ -174,24 +184,66 @@ def render_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, he
         rng: draws the sensor noise; None renders noise-free.
         lamps: ``marvo.sim.lights.Lamp`` s fixed to the camera; their light takes ``water.exposure`` as its
             gain, like the ambient terms (the camera meters the lit scene: ``marvo.sim.dive``).
+        time_s: the frame's time (s), for the caustics and the snow's drift.
+        caustics: a ``sim.caustics.Caustics`` sea state modulating the sun's light on the seabed, or None.
+        snow: a ``sim.snow.MarineSnow``, drawn over the seabed, or None.
+        exposure_s: the shutter time; above 0 the frame is blurred over ``pose_at(time_s -+ exposure_s / 2)``
+            (``sim.motion_blur``); ``T_wc`` is the pose at ``time_s``, the middle of the exposure.
+        pose_at: camera-to-world pose ``(4, 4)`` at a time (s), needed with ``exposure_s`` > 0.
 
     Returns:
         dict with ``rgb (H, W, 3) uint8`` sRGB-encoded, ``depth (H, W) float32`` metric z-depth (0 = no hit),
         ``range (H, W) float32`` metres along the ray (0 = no hit), ``beta (H, W, 3) float32`` the
         simplified-model attenuation at that range, ``B_inf (3,) float32``, ``linear (H, W, 3) float32``
-        the in-air linear radiance before water. With ``lamps`` also ``albedo (H, W, 3)`` (albedo x detail),
+        the in-air linear radiance before water, ``clean (H, W, 3) float32`` the recorded linear frame before
+        sensor noise. With ``lamps``, ``caustics`` or ``snow`` also ``albedo (H, W, 3)`` (albedo x detail),
         ``illumination (H, W, 3)`` the light on the surface as recorded (``W`` x daylight shading + gain x
-        lamp irradiance) and ``backscatter (H, W, 3)`` (daylight's and the lit water's, as recorded), so
-        that ``(I - backscatter) exp(beta range) / illumination`` inverts a linear frame to the albedo.
+        lamp irradiance, times ``1 - snow cover``) and ``backscatter (H, W, 3)`` (daylight's and the lit
+        water's, as recorded, plus the snow in front), so that ``(I - backscatter) exp(beta range) /
+        illumination`` inverts a linear frame to the albedo (blurred along the path, with ``exposure_s``).
     """
+    if exposure_s < 0 or (exposure_s > 0 and pose_at is None):
+        raise MarvoError(f"render_view: exposure {exposure_s} s needs to be >= 0, and > 0 only with pose_at")
     geo = cast_view(scene, T_wc, K, width, height, max_range)
-    if not lamps:
-        return through_water(geo, shade_view(geo, K), water, rng)
-    return _lit_view(geo, T_wc, K, water, rng, tuple(lamps))
+    post = _frame_effects(geo, np.asarray(T_wc, float), K, water, tuple(lamps), time_s, snow, exposure_s, pose_at)
+    if not lamps and caustics is None and snow is None:
+        return through_water(geo, shade_view(geo, K), water, rng, post=None if post is None else (lambda c: post(c, {})))
+    return _lit_view(geo, T_wc, K, water, rng, tuple(lamps), time_s, caustics, post)
 
 
-def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tuple) -> dict:
-    """``render_view`` with vehicle lights (``marvo.sim.lights``)."""
+def _frame_effects(geo, T_wc, K, water, lamps, time_s, snow, exposure_s, pose_at):
+    """What happens to the recorded linear frame before sensor noise: motion blur, then the snow over it.
+    Returns None (nothing) or a function of the frame that records the snow's cover in ``effects``."""
+    if exposure_s == 0 and snow is None:
+        return None
+    from marvo.sim.motion_blur import reprojection_blur
+
+    height, width = geo["depth"].shape
+    depth = np.nan_to_num(geo["depth"], nan=0.0)
+    gain = 1.0 if water is None else float(water.exposure)
+
+    def apply(clean: np.ndarray, effects: dict) -> np.ndarray:
+        if exposure_s > 0:
+            ends = pose_at(time_s - 0.5 * exposure_s), pose_at(time_s + 0.5 * exposure_s)
+            clean = reprojection_blur(clean, depth, K, T_wc, *ends)
+        if snow is not None:
+            from marvo.sim.snow import snow_layer
+
+            # the snow's own sub-frames: particles near the lens streak far more than the seabed
+            times = time_s + (np.linspace(-0.5, 0.5, SNOW_SUBFRAMES) * exposure_s if exposure_s > 0 else np.zeros(1))
+            poses = [T_wc] if exposure_s == 0 else [np.asarray(pose_at(float(t)), float) for t in times]
+            alpha, shown = snow_layer(snow, times, poses, K, width, height, depth, water, lamps, gain)
+            effects["snow_alpha"], effects["snow_radiance"] = alpha, shown
+            a = alpha[..., None].astype(np.float32)
+            clean = (1 - a) * clean + a * shown.astype(np.float32)
+        return clean
+
+    return apply
+
+
+def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tuple, time_s: float = 0.0,
+              caustics=None, post=None) -> dict:
+    """``render_view`` with vehicle lights (``marvo.sim.lights``), caustics or snow: the fields that invert."""
     from marvo.sim.lights import BACKSCATTER_STEP, irradiance, volume_backscatter
 
     height, width = geo["depth"].shape
@@ -203,33 +255,46 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
     gain = np.float32(1.0 if water is None else water.exposure)
     if hit.size:
         footprint = float(np.median(geo["range"].ravel()[hit])) / float(np.asarray(K)[0, 0])
-        a, light, normals_w = shade_parts(geo["window"], geo["hit_x"], geo["hit_y"], footprint)
+        window = geo["window"]
+        sun = None if caustics is None else caustics.factor(geo["hit_x"] + window.x0, geo["hit_y"] + window.y0,
+                                                            geo["hit_z"], time_s)
+        a, light, normals_w = shade_parts(window, geo["hit_x"], geo["hit_y"], footprint, sun_factor=sun)
         albedo[hit], daylight[hit] = a, light
-        depth = geo["depth"].ravel()[hit]
-        points = np.stack([xn[hit] * depth, yn[hit] * depth, depth], axis=1)
-        normals_c = normals_w @ np.asarray(T_wc, np.float32)[:3, :3]  # R^T n, row-wise
-        lamp_e[hit] = irradiance(lamps, points, normals_c, water)
-    # the lit haze on a coarser grid (it is smooth), bilinearly up to the image
-    import cv2
+        if lamps:
+            depth = geo["depth"].ravel()[hit]
+            points = np.stack([xn[hit] * depth, yn[hit] * depth, depth], axis=1)
+            normals_c = normals_w @ np.asarray(T_wc, np.float32)[:3, :3]  # R^T n, row-wise
+            lamp_e[hit] = irradiance(lamps, points, normals_c, water)
+    haze = np.zeros((height, width, 3), np.float32)
+    if lamps:
+        # the lit haze on a coarser grid (it is smooth), bilinearly up to the image
+        import cv2
 
-    step = BACKSCATTER_STEP
-    cx, cy, cnorm = _camera_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), width, height, step)
-    h_c, w_c = -(-height // step), -(-width // step)
-    rng_c = geo["range"][step // 2::step, step // 2::step]
-    rng_c = np.pad(rng_c, ((0, h_c - rng_c.shape[0]), (0, w_c - rng_c.shape[1])), mode="edge").ravel()
-    rays_c = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
-    haze_c = volume_backscatter(lamps, rays_c, rng_c, water).reshape(h_c, w_c, 3)
-    haze = cv2.resize(haze_c, (w_c * step, h_c * step), interpolation=cv2.INTER_LINEAR)[:height, :width]
+        step = BACKSCATTER_STEP
+        cx, cy, cnorm = _camera_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), width, height, step)
+        h_c, w_c = -(-height // step), -(-width // step)
+        rng_c = geo["range"][step // 2::step, step // 2::step]
+        rng_c = np.pad(rng_c, ((0, h_c - rng_c.shape[0]), (0, w_c - rng_c.shape[1])), mode="edge").ravel()
+        rays_c = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
+        haze_c = volume_backscatter(lamps, rays_c, rng_c, water).reshape(h_c, w_c, 3)
+        haze = cv2.resize(haze_c, (w_c * step, h_c * step), interpolation=cv2.INTER_LINEAR)[:height, :width]
     direct = (albedo * lamp_e).reshape(height, width, 3) * gain
     radiance = (albedo * daylight[:, None]).reshape(height, width, 3)
-    view = through_water(geo, radiance, water, rng, lit={"direct": direct, "backscatter": haze * gain})
+    effects: dict = {}
+    view = through_water(geo, radiance, water, rng, lit={"direct": direct, "backscatter": haze * gain},
+                         post=None if post is None else (lambda clean: post(clean, effects)))
     W = np.ones(3, np.float32) if water is None else np.asarray(water.W, np.float32)
     rng_m = view["range"]
     daylight_haze = 0.0 if water is None else np.asarray(water.B_inf, np.float32) * (
         1.0 - np.exp(-np.asarray(water.beta_B, np.float32) * np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M)[..., None]))
-    view.update({"albedo": albedo.reshape(height, width, 3),
-                 "illumination": (daylight[:, None] * W + lamp_e * gain).reshape(height, width, 3),
-                 "backscatter": (daylight_haze + haze * gain).astype(np.float32)})
+    illumination = (daylight[:, None] * W + lamp_e * gain).reshape(height, width, 3)
+    backscatter = (daylight_haze + haze * gain).astype(np.float32)
+    if "snow_alpha" in effects:  # I = (1 - a) I_seabed + a S: the seabed's terms scale by 1 - a, S joins the haze
+        a = effects["snow_alpha"][..., None].astype(np.float32)
+        illumination = (1 - a) * illumination
+        backscatter = (1 - a) * backscatter + a * effects["snow_radiance"].astype(np.float32)
+    view.update({"albedo": albedo.reshape(height, width, 3), "illumination": illumination.astype(np.float32),
+                 "backscatter": backscatter.astype(np.float32)})
     return view
 
 
@@ -245,9 +310,10 @@ def shade_view(geo: dict, K: np.ndarray) -> np.ndarray:
 
 
 def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Generator | None = None,
-                  lit: dict | None = None) -> dict:
+                  lit: dict | None = None, post=None) -> dict:
     """The ``render_view`` outputs from geometry and in-air radiance: water model, noise, sRGB, fields;
-    ``lit``: the vehicle lights' terms (``physics.water.render_underwater``)."""
+    ``lit``: the vehicle lights' terms (``physics.water.render_underwater``); ``post``: a function of the
+    recorded linear frame ``(H, W, 3)`` applied before the sensor noise (blur, snow)."""
     from marvo.physics.sensor import add_sensor_noise, linear_to_srgb
 
     height, width = geo["depth"].shape
@@ -255,15 +321,19 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
     if water is None:
         if lit is not None:
             radiance = radiance + lit["direct"] + lit["backscatter"]
-        linear = add_sensor_noise(radiance, rng) if rng is not None else np.clip(radiance, 0.0, 1.0)
+        clean = np.clip(radiance, 0.0, 1.0)
         beta = np.zeros((height, width, 3), np.float32)
         b_inf = np.zeros(3, np.float32)
     else:
         from marvo.physics.water import render_underwater
 
-        seen = render_underwater(radiance, np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M), water, noise_rng=rng, lit=lit)
-        linear, beta, b_inf = seen["rgb"], seen["beta"], seen["B_inf"]
+        seen = render_underwater(radiance, np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M), water, lit=lit)
+        clean, beta, b_inf = seen["rgb"], seen["beta"], seen["B_inf"]
+    if post is not None:
+        clean = np.clip(post(clean), 0.0, 1.0)
+    # the same noise render_underwater(noise_rng=rng) draws, after the effects on the exposure
+    linear = add_sensor_noise(clean, rng) if rng is not None else clean
     rgb = np.clip(linear_to_srgb(linear) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     depth_out = np.nan_to_num(geo["depth"], nan=0.0).astype(np.float32)
     return {"rgb": rgb, "depth": depth_out, "range": rng_m, "beta": np.asarray(beta, np.float32),
-            "B_inf": np.asarray(b_inf, np.float32), "linear": radiance}
+            "B_inf": np.asarray(b_inf, np.float32), "linear": radiance, "clean": clean}
