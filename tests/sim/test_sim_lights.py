@@ -35,20 +35,38 @@ def test_fall_off_is_inverse_square_on_a_flat_seabed_in_clear_air():
     assert off == pytest.approx(5.0 * 0.5 * (1 / np.sqrt(d2)) / d2, rel=1e-4)
 
 
-def _lit_view(scene, water_type, altitude, lamps, daylight=1.0):
+def _lit_view(scene, water_type, altitude, lamps, daylight=1.0, effects=None):
     from dataclasses import replace
 
     x, y = 10.0, 5.0
     T = look_pose(np.array([x, y, float(scene.height_at(x, y)) + altitude]), 0.4, np.pi / 2 - 0.05)
     water = sample_water(np.random.default_rng(3), water_type, nominal_range_m=None)
     water = with_gain(replace(water, W=water.W * daylight, B_inf=water.B_inf * daylight), 4.0)
-    return render_view(scene, T, K, W, H, water, lamps=lamps), water
+    kwargs = {}
+    if effects:  # the dive's effects: caustics on the daylight, marine snow in front
+        from marvo.sim.caustics import Caustics
+        from marvo.sim.render import SUN_DIRECTION
+        from marvo.sim.snow import MarineSnow
+
+        kwargs = {"caustics": Caustics.draw(1, water, SUN_DIRECTION), "snow": MarineSnow.draw(1, 3000.0), "time_s": 2.0}
+    return render_view(scene, T, K, W, H, water, lamps=lamps, **kwargs), water
 
 
-def test_lit_frame_inverts_back_to_the_albedo_with_the_stored_fields(scene):
+@pytest.mark.parametrize("effects", [False, True], ids=["plain", "caustics+snow"])
+def test_lit_frame_inverts_back_to_the_albedo_with_the_stored_fields(scene, effects):
     """(I - backscatter) exp(beta_D range) / illumination, from the 8-bit frame and the fields a dive
-    stores, gives back the albedo wherever the direct signal is well above the 8-bit steps."""
-    view, _ = _lit_view(scene, "3C", 1.2, light_rig("pair", 20.0), daylight=0.1)
+    stores, gives back the albedo wherever the direct signal is well above the 8-bit steps; with caustics
+    (in ``illumination``) and snow (its cover scales ``illumination``, its light joins ``backscatter``) too,
+    on a seabed 4 m deep where the caustics show."""
+    from marvo.sim.scene import Seafloor
+
+    # with the effects, more daylight for the caustics to modulate and dimmer lamps
+    daylight, power = (0.4, 4.0) if effects else (0.1, 20.0)
+    ground = Seafloor(5, seabed_depth_m=4.0) if effects else scene
+    view, _ = _lit_view(ground, "3C", 1.2, light_rig("pair", power), daylight=daylight, effects=effects)
+    if effects:  # the effects are there: the frame is not the one without them
+        bare, _ = _lit_view(ground, "3C", 1.2, light_rig("pair", power), daylight=daylight)
+        assert np.abs(view["rgb"].astype(float) - bare["rgb"]).mean() > 3.0
     lin = srgb_to_linear(view["rgb"] / 255.0)
     t = np.exp(-view["beta"] * view["range"][..., None])
     direct = view["albedo"] * view["illumination"] * t
