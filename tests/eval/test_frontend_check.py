@@ -77,3 +77,37 @@ def test_covisibility_of_a_flat_floor_is_the_footprints_overlap(dive):
     (dive.parent / "run" / "log.jsonl").write_text('{"keyframe": 0, "frame": 0, "t": 1700000000.0}\n')
     with pytest.raises(MarvoError, match="no depth0/"):
         loop_precision_recall(bare, dive.parent / "run")
+
+
+def test_loop_precision_judges_each_loop_edge_by_its_agreement_with_the_truth(dive, tmp_path):
+    """Three loop edges among four keyframes of the dive: one exact, one whose direction is 7 deg off (a ripple's
+    alias) and one whose rotation is 2 deg off. Precision counts only the exact one; the median rotation error
+    is that of the three edges."""
+    import json
+
+    from marvo.eval.loop_check import loop_precision_recall
+    from marvo.io.posegraph import PoseGraph3D, write_g2o
+    from marvo.odometry.pose_graph import _to7
+
+    seq = Sequence.open(dive)
+    frames = [0, 10, 20, 30]
+    times = [float(seq.timestamps_ns[f]) * 1e-9 for f in frames]
+    T = groundtruth_camera_poses(seq, frames)
+    seq.close()
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "log.jsonl").write_text("".join(json.dumps({"keyframe": k, "frame": f, "t": t}) + "\n"
+                                           for k, (f, t) in enumerate(zip(frames, times))))
+    exact = np.linalg.inv(T[0]) @ T[2]
+    aside = np.linalg.inv(T[1]) @ T[3]
+    c, s = np.cos(np.radians(7.0)), np.sin(np.radians(7.0))
+    aside[:3, 3] = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]]) @ aside[:3, 3]  # turned about the optical axis
+    turned = np.linalg.inv(T[0]) @ T[3]
+    turned[:3, :3] = turned[:3, :3] @ np.array([[1, 0, 0], [0, np.cos(0.035), -np.sin(0.035)], [0, np.sin(0.035), np.cos(0.035)]])
+    graph = PoseGraph3D(ids=np.arange(4), poses=np.array([_to7(x) for x in T]), edges=np.array([[0, 2], [1, 3], [0, 3]]),
+                        measurements=np.array([_to7(exact), _to7(aside), _to7(turned)]), information=np.tile(np.eye(6), (3, 1, 1)))
+    write_g2o(run / "pose_graph.g2o", graph)
+    got = loop_precision_recall(dive, run, min_time_gap_s=0.5)
+    assert got["loops"] == 3 and got["correct_loops"] == 1, got
+    assert got["precision"] == pytest.approx(1 / 3)
+    assert got["median_rotation_error_deg"] == pytest.approx(0.0, abs=1e-6)

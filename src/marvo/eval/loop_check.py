@@ -90,8 +90,13 @@ def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
 
 #: a later keyframe is a true revisit when it sees at least this share of an earlier keyframe's view again
 REVISIT_COVISIBILITY = 0.5
-#: an accepted loop is right when its two keyframes see at least this share of the same seabed
-CORRECT_LOOP_COVISIBILITY = 0.1
+#: an accepted loop is right when its edge agrees with the truth: rotation within this many degrees ...
+CORRECT_LOOP_ROTATION_DEG = 1.0
+#: ... and, where the revisit is ``LoopConfig.min_baseline_for_direction_m`` or more apart, direction within
+#: this many (the edges' length comes from the estimate and is weak, docs/odometry.md). Judged by its views'
+#: overlap instead, a loop 2.7 m across survey legs that measured its pose to 8 mm and 0.2 deg counted as false
+#: (9 % of the seabed in common), and loops 7 deg off in direction counted as right.
+CORRECT_LOOP_DIRECTION_DEG = 3.0
 
 
 def covisibility(depth_i: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, K: np.ndarray, step: int = 16) -> float:
@@ -118,8 +123,8 @@ def loop_precision_recall(sequence_path, run_dir, min_time_gap_s: float | None =
 
     True revisits: keyframes j that see at least ``REVISIT_COVISIBILITY`` of an earlier keyframe's view
     (``min_time_gap_s`` or more before, the loop search's own gap). Recall: the share of them that got an
-    accepted loop. Precision: the share of accepted loops whose two keyframes see at least
-    ``CORRECT_LOOP_COVISIBILITY`` of the same seabed. Also the median rotation error of the loop edges.
+    accepted loop. Precision: the share of accepted loops whose edge agrees with the truth
+    (``CORRECT_LOOP_ROTATION_DEG``, ``CORRECT_LOOP_DIRECTION_DEG``). Also the median rotation error of the loop edges.
     Precision is None without accepted loops, recall None without true revisits.
     """
     from marvo.io.posegraph import read_pose_graph
@@ -149,16 +154,20 @@ def loop_precision_recall(sequence_path, run_dir, min_time_gap_s: float | None =
         if times[j] - times[i] >= gap:
             covis[(i, j)] = covisibility(depths[i], T[i], T[j], K)
     revisits = {j for (i, j), c in covis.items() if c >= REVISIT_COVISIBILITY}
-    accepted, errors = [], []
+    accepted, errors, right = [], [], []
     if (run / "pose_graph.g2o").is_file():
         graph = read_pose_graph(run / "pose_graph.g2o")
         index = {int(r["keyframe"]): n for n, r in enumerate(rows)}
         for a, b, T_meas in _loop_edges(graph, {r["keyframe"]: r["t"] for r in rows}, gap):
             i, j = index[int(graph.ids[a])], index[int(graph.ids[b])]
             T_true = np.linalg.inv(T[i]) @ T[j]
-            errors.append(rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]))
+            rot = rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3])
+            errors.append(rot)
             accepted.append((min(i, j), max(i, j)))
-    right = [p for p in accepted if covis.get(p, 0.0) >= CORRECT_LOOP_COVISIBILITY]
+            aimed = (np.linalg.norm(T_true[:3, 3]) < LoopConfig.min_baseline_for_direction_m
+                     or angle_between_deg(T_meas[:3, 3], T_true[:3, 3]) <= CORRECT_LOOP_DIRECTION_DEG)
+            if rot <= CORRECT_LOOP_ROTATION_DEG and aimed:
+                right.append(accepted[-1])
     closed = {j for _, j in accepted} & revisits
     return {"loops": len(accepted), "correct_loops": len(right), "true_revisits": len(revisits),
             "closed_revisits": len(closed),
