@@ -115,3 +115,49 @@ def summary_lines(results: dict) -> list[str]:
         lines.append(f"whole dive {results['dive']['resolution']}: {results['dive']['fps']:.2f} frames/s")
     lines.append(f"peak RSS {results['peak_rss_mb']:.0f} MB, load average {results['load']:.1f}")
     return lines
+
+
+def blur_approximation_error(width: int = 640, height: int = 480, exposure_ms: float = 20.0, seed: int = 0,
+                             t: float = 10.0, subframes: int = 16) -> dict:
+    """The dive's motion blur (``motion_blur.reprojection_blur``) against the exact mean of ``subframes``
+    renders over the exposure, on the frame at ``t`` s of a lit 3C survey 5 m deep (seed ``seed``, the pair
+    at daylight 0.3): mean absolute differences in 8-bit sRGB levels, the blur's length, and the time each
+    takes (the exact one renders ``subframes`` views)."""
+    from marvo.physics.sensor import linear_to_srgb
+    from marvo.physics.water import sample_water
+    from marvo.sim.dive import _metered_water
+    from marvo.sim.lights import light_rig
+    from marvo.sim.motion_blur import blur_length_px, exposure_average
+
+    scene = Seafloor(seed, seabed_depth_m=5.0)
+    rig = CameraRig("down", width, height, 10.0)
+    traj = make_trajectory("survey", scene, t + 1.0, seed, "down")
+    lamps = light_rig("pair", 20.0)
+    drawn = sample_water(np.random.default_rng(seed), "3C", nominal_range_m=None)
+    from dataclasses import replace
+
+    water = _metered_water(replace(drawn, W=drawn.W * 0.3, B_inf=drawn.B_inf * 0.3), scene, traj, rig, lamps)
+
+    def pose(s: float) -> np.ndarray:
+        return body_to_world(traj.state(np.array([s])))[0] @ rig.T_BS
+
+    e = 1e-3 * exposure_ms
+    with single_torch_thread():
+        sharp = render_view(scene, pose(t), rig.K, width, height, water, lamps=lamps)
+        wall = time.perf_counter()
+        approx = render_view(scene, pose(t), rig.K, width, height, water, lamps=lamps, exposure_s=e, pose_at=pose,
+                             time_s=t)["clean"]
+        approx_s = time.perf_counter() - wall
+        wall = time.perf_counter()
+        exact = exposure_average(lambda dt: render_view(scene, pose(t + dt), rig.K, width, height, water,
+                                                        lamps=lamps)["clean"], e, subframes)
+        exact_s = time.perf_counter() - wall
+    levels = {k: 255.0 * linear_to_srgb(np.clip(v, 0, 1)) for k, v in
+              (("sharp", sharp["clean"]), ("approx", approx), ("exact", exact))}
+    inner = (slice(8, -8), slice(8, -8))
+    length = blur_length_px(sharp["depth"], rig.K, pose(t), pose(t - e / 2), pose(t + e / 2))
+    return {"blur_px_median": float(np.median(length)), "blur_px_max": float(length.max()),
+            "exact_vs_sharp_levels": float(np.abs(levels["exact"] - levels["sharp"])[inner].mean()),
+            "approx_vs_exact_levels": float(np.abs(levels["approx"] - levels["exact"])[inner].mean()),
+            "approx_vs_sharp_levels": float(np.abs(levels["approx"] - levels["sharp"])[inner].mean()),
+            "approx_s": approx_s, "exact_s": exact_s}
