@@ -71,7 +71,7 @@ class LoopConfig:
     # that miss the measured direction hold another direction that the check below would accept too, with at
     # least this share of the measured one's inliers and more than ``ambiguous_apart_deg`` away, the images
     # cannot tell the two apart and the loop is refused. On the 5-minute 7C survey 8 of 25 loops had such a
-    # rival (67-84 % of the inliers, 6-21 deg away), and in 5 of them the rival was the true direction
+    # rival (56-84 % of the inliers, 6-21 deg away), and in 4 of them the rival was the true direction
     # (docs/odometry.md, "Loops over a long survey")
     ambiguous_share: float = 0.5
     ambiguous_apart_deg: float = 4.0
