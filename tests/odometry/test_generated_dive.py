@@ -23,3 +23,20 @@ def test_generated_dive_gets_a_pose_per_frame_and_bounded_error(tmp_path):
     # at this resolution vision drops out half the time; IMU and pressure must still bound the error
     assert m["ate_se3_m"] < 0.5 * m["path_length_m"], m
     assert m["vertical_rmse_m"] < 0.05, m
+    # the loop search replayed on the run's keyframes: this 6 s survey revisits nothing, so no loop is found
+    # and the keyframes come back unchanged, with the same SE(3) ATE before and after
+    from marvo.errors import MarvoError
+    from marvo.eval.loop_check import replay_loops
+
+    r = replay_loops(seq, out, tmp_path / "replay")
+    assert r["loops"] == 0 and r["true_revisits"] == 0, r
+    assert r["ate_se3_after_m"] == r["ate_se3_before_m"] and 0 < r["ate_se3_before_m"] < 0.5 * r["path_m"], r
+    t0, xyz0, q0 = read_tum(out / "keyframes.tum")
+    t1, xyz1, q1 = read_tum(tmp_path / "replay" / "keyframes.tum")
+    np.testing.assert_allclose(xyz1, xyz0, atol=1e-6)
+    (out / "summary.json").unlink()
+    try:
+        replay_loops(seq, out, tmp_path / "replay2")
+        raise AssertionError("a run folder without summary.json was taken")
+    except MarvoError as err:
+        assert "summary.json" in str(err) and "--no-pgo" in str(err)

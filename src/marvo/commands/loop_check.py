@@ -3,7 +3,9 @@
 ``python -m marvo.commands.loop_check SEQ [PAIRS]`` matches PAIRS (default 8) random true revisits of a dive
 with ORB at three ratio bounds and prints the matches, inliers and direction error of each;
 ``python -m marvo.commands.loop_check SEQ --run RUN`` prints each loop edge of a ``marvo run`` folder against
-the ground truth.
+the ground truth; ``python -m marvo.commands.loop_check SEQ --replay RUN --out OUT [--config FILE]`` runs the
+loop search and the pose-graph optimisation again on the keyframes of a ``marvo run ... --no-pgo`` folder, with
+the settings of FILE (as ``marvo run --config``), and prints ATE, loops, precision and recall.
 """
 from __future__ import annotations
 
@@ -18,7 +20,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("sequence", help="a generated dive (with ground truth)")
     p.add_argument("pairs", nargs="?", type=int, default=8, help="revisits to match (default 8; without --run)")
     p.add_argument("--run", default=None, help="a `marvo run` output folder: check its loop edges")
+    p.add_argument("--replay", default=None, help="a `marvo run --no-pgo` output folder: close its loops again")
+    p.add_argument("--out", default=None, help="with --replay: the folder for the replayed keyframes and pose graphs")
+    p.add_argument("--config", default=None, help="with --replay: odometry settings (YAML, as marvo run --config)")
     a = p.parse_args(argv)
+    if a.replay is not None:
+        from marvo.errors import MarvoError
+        from marvo.eval.loop_check import replay_loops
+        from marvo.odometry.config import read_config
+
+        try:
+            if a.out is None:
+                raise MarvoError("--replay needs --out OUT, the folder for the replayed keyframes and pose graphs")
+            r = replay_loops(a.sequence, a.replay, a.out, read_config(a.config) if a.config else None)
+        except MarvoError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        print(f"SE(3) ATE {r['ate_se3_before_m']:.4f} -> {r['ate_se3_after_m']:.4f} m over {r['path_m']:.1f} m; "
+              f"loops {r['loops']} kept, {r['dropped']} dropped; precision {r['precision']}, recall {r['recall']} of "
+              f"{r['true_revisits']} revisits; loop search {r['loops_s']:.0f} s, PGO {r['pgo_s']:.0f} s ({r['winner']})")
+        return 0
     if a.run is not None:
         for r in loop_edge_errors(a.sequence, a.run):
             print(f"loop {r['keyframes']}: rotation error {r['rotation_error_deg']:.2f} deg, "

@@ -174,3 +174,70 @@ def loop_precision_recall(sequence_path, run_dir, min_time_gap_s: float | None =
             "precision": len(right) / len(accepted) if accepted else None,
             "recall": len(closed) / len(revisits) if revisits else None,
             "median_rotation_error_deg": float(np.median(errors)) if errors else None}
+
+
+def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
+    """The loop search and pose-graph optimisation of ``marvo run`` again on a finished run's keyframes (a
+    ``--no-pgo`` run: ``RUN/keyframes.tum``, ``RUN/log.jsonl``, its matcher from ``RUN/summary.json``), with the
+    settings of ``cfg`` (an ``OdometryConfig``: ``loops``, ``pose_graph``, ``learned``), so loop settings can be
+    measured without running the odometry again. Writes ``OUT/keyframes.tum``, ``OUT/log.jsonl`` and the pose
+    graphs, and returns SE(3) ATE before and after, the loops kept and dropped, precision and recall, and the
+    seconds each part took."""
+    import shutil
+    import time
+    from types import SimpleNamespace
+
+    from marvo.eval.trajectory import evaluate, load_trajectory
+    from marvo.io.sequence import Sequence
+    from marvo.odometry.config import OdometryConfig
+    from marvo.odometry.estimator import _thumbnail, load_matcher
+    from marvo.odometry.loop_closure import detect_loops
+    from marvo.odometry.outputs import write_poses_tum
+    from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph, write_pose_graphs
+    from marvo.odometry.preprocess import preprocessor_for
+    from marvo.odometry.sensors import camera_calibration, depth_sensor, lens_distortion
+
+    cfg = cfg or OdometryConfig()
+    run, out = Path(run_dir), Path(out_dir)
+    for name in ("keyframes.tum", "log.jsonl", "summary.json"):
+        if not (run / name).is_file():
+            raise MarvoError(f"{run / name}: missing; --replay takes the folder of a finished `marvo run ... --no-pgo`")
+    rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    t, T = load_trajectory(run / "keyframes.tum")
+    if len(t) != len(rows):
+        raise MarvoError(f"{run}: keyframes.tum has {len(t)} poses, log.jsonl {len(rows)} keyframes; use a finished run")
+    summary = json.loads((run / "summary.json").read_text())
+    seq = Sequence.open(sequence_path)
+    try:
+        K = camera_calibration(seq)[0]
+        matcher = load_matcher(summary["matcher"], cfg.learned)
+        prepare = preprocessor_for(matcher)
+        frames = [int(r["frame"]) for r in rows]
+        thumbs = [_thumbnail(prepare(seq.image(f))) for f in frames]
+        kf = SimpleNamespace(times=[float(r["t"]) for r in rows], frames=frames)
+        t0 = time.perf_counter()
+        loops = detect_loops(seq, kf, T, thumbs, matcher, K, cfg.loops, prepare=prepare, lens=lens_distortion(seq))
+        t1 = time.perf_counter()
+        T_after, info = T, {"rejected_loops": []}
+        if loops:
+            depth = depth_sensor(seq, cfg.depth)
+            kf_z = [depth.z_at(x) for x in kf.times] if depth is not None else None
+            graph = build_pose_graph(list(range(len(T))), T, loops, cfg.pose_graph, imu=bool(summary.get("imu")))
+            T_after, info = optimise_pose_graph(graph, kf_z, seq.cam0.T_BS, depth,
+                                                inlier_probability=cfg.pose_graph.loop_inlier_probability)
+        t2 = time.perf_counter()
+    finally:
+        seq.close()
+    dropped = {tuple(e) for e in info["rejected_loops"]}
+    loops = [lc for lc in loops if (lc.i, lc.j) not in dropped]
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy(run / "log.jsonl", out / "log.jsonl")
+    write_poses_tum(out / "keyframes.tum", t, T_after)
+    write_pose_graphs(out, build_pose_graph([int(r["keyframe"]) for r in rows], T_after, loops, cfg.pose_graph))
+    pr = loop_precision_recall(sequence_path, out)
+    gt_t, gt_T = load_trajectory(sequence_path)
+    before, after = evaluate(t, T, gt_t, gt_T), evaluate(t, T_after, gt_t, gt_T)
+    return {"loops": len(loops), "dropped": len(dropped), "precision": pr["precision"], "recall": pr["recall"],
+            "true_revisits": pr["true_revisits"], "path_m": after["path_length_m"],
+            "ate_se3_before_m": before["ate_se3_m"], "ate_se3_after_m": after["ate_se3_m"],
+            "loops_s": t1 - t0, "pgo_s": t2 - t1, "winner": info.get("winner")}
