@@ -311,3 +311,15 @@ def test_an_interrupted_run_keeps_the_trajectory_of_the_frames_so_far(tmp_path, 
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert len(t) == summary["interrupted_at_frame"] == 41 and summary["config"]["pgo"] is False
     assert summary["metrics"]["poses"] == 41 and np.all(np.isfinite(xyz))
+
+
+def test_the_learned_front_end_encodes_each_frame_with_its_keyframe_unless_told_otherwise():
+    """``learned.encode_pairs`` (default true) gives the pair's batch statistics, as in training; false encodes
+    each image on its own, which the loop search then undoes for its own pairs."""
+    from marvo.odometry.config import LearnedFrontendConfig
+    from marvo.odometry.estimator import load_matcher
+
+    assert load_matcher("marvo").encode_separately is False
+    separate = load_matcher("marvo", LearnedFrontendConfig(encode_pairs=False))
+    assert separate.encode_separately is True and separate.with_joint_encoding().encode_separately is False
+    assert separate.encode_separately is True  # the loop search's copy leaves the front end's matcher alone

@@ -37,6 +37,10 @@ class LearnedFrontendConfig:
     kf_when_degraded: bool = False
     skip_after_degraded: bool = True  # frames may be skipped after a degraded track (never after a lost one)
     max_matches: int = 400  # coarse matches refined by the fine stage per pair, the most confident per region
+    # encode each frame together with its keyframe, so the weights' batch statistics are the pair's, as in
+    # training; false encodes each image on its own and the keyframe once (one backbone pass a frame instead
+    # of two), which on the 60 s 9C survey gave 47.9 % SE(3) ATE against 2.3 % (docs/odometry.md)
+    encode_pairs: bool = True
     weights: str = ""  # a weights file (marvo train matcher's export) instead of the shipped ones; empty: shipped
 
 

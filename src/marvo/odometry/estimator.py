@@ -60,7 +60,8 @@ def load_matcher(name: str | None, cfg: LearnedFrontendConfig | None = None):
                              f"not {name}")
         return get_matcher(name)
     try:
-        return get_matcher(name, encode_separately=True, max_matches=cfg.max_matches, weights=cfg.weights or None)
+        return get_matcher(name, encode_separately=not cfg.encode_pairs, max_matches=cfg.max_matches,
+                           weights=cfg.weights or None)
     except MarvoError as err:
         raise MarvoError(f"{err}; or run the classical front end with --matcher orb") from err
 
