@@ -74,7 +74,7 @@ class LoopConfig:
     # rival (56-84 % of the inliers, 6-21 deg away), and in 4 of them the rival was the true direction
     # (docs/odometry.md, "Loops over a long survey")
     ambiguous_share: float = 0.5
-    ambiguous_apart_deg: float = 4.0
+    ambiguous_apart_deg: float = 4.0  # ... and more than this far from the measured direction
 
 
 @dataclass
