@@ -193,7 +193,7 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
     from marvo.odometry.estimator import _thumbnail, load_matcher
     from marvo.odometry.loop_closure import detect_loops
     from marvo.odometry.outputs import write_poses_tum
-    from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph, write_pose_graphs
+    from marvo.odometry.pose_graph import build_pose_graph, close_loops, write_pose_graphs
     from marvo.odometry.preprocess import preprocessor_for
     from marvo.odometry.sensors import camera_calibration, depth_sensor, lens_distortion
 
@@ -218,18 +218,16 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
         t0 = time.perf_counter()
         loops = detect_loops(seq, kf, T, thumbs, matcher, K, cfg.loops, prepare=prepare, lens=lens_distortion(seq))
         t1 = time.perf_counter()
-        T_after, info = T, {"rejected_loops": []}
+        T_after, info, kept = T, {"rejected_loops": []}, loops
         if loops:
             depth = depth_sensor(seq, cfg.depth)
             kf_z = [depth.z_at(x) for x in kf.times] if depth is not None else None
-            graph = build_pose_graph(list(range(len(T))), T, loops, cfg.pose_graph, imu=bool(summary.get("imu")))
-            T_after, info = optimise_pose_graph(graph, kf_z, seq.cam0.T_BS, depth,
-                                                inlier_probability=cfg.pose_graph.loop_inlier_probability)
+            T_after, info, kept = close_loops(list(range(len(T))), T, loops, cfg.pose_graph, bool(summary.get("imu")),
+                                              kf_z, seq.cam0.T_BS, depth)
         t2 = time.perf_counter()
     finally:
         seq.close()
-    dropped = {tuple(e) for e in info["rejected_loops"]}
-    loops = [lc for lc in loops if (lc.i, lc.j) not in dropped]
+    dropped, loops = info["rejected_loops"], kept
     out.mkdir(parents=True, exist_ok=True)
     shutil.copy(run / "log.jsonl", out / "log.jsonl")
     write_poses_tum(out / "keyframes.tum", t, T_after)

@@ -449,7 +449,7 @@ class Odometry:
         """Match the newest frame if it was skipped, close loops, optimise the keyframe pose graph, and give
         every frame a camera pose. The caller writes the reports (``pipeline.write_outputs``)."""
         from marvo.odometry.loop_closure import detect_loops
-        from marvo.odometry.pose_graph import build_pose_graph, optimise_pose_graph
+        from marvo.odometry.pose_graph import close_loops
 
         if self.k < 0:
             raise MarvoError("no camera frame could be read; check the frames")
@@ -476,12 +476,9 @@ class Odometry:
                                  cfg=self.cfg.loops, prepare=lambda image: image, lens=self.lens)
             if loops:
                 depth = self._depth_sensor()
-                graph = build_pose_graph(kf.ids, kf_T_cam, loops, self.cfg.pose_graph, imu=self.noise is not None)
                 kf_depths = [depth.z_at(t) for t in kf_t] if depth is not None else None
-                kf_T_cam, pgo_info = optimise_pose_graph(graph, kf_depths, self.T_bs, depth,
-                                                         inlier_probability=self.cfg.pose_graph.loop_inlier_probability)
-                dropped = {tuple(e) for e in pgo_info["rejected_loops"]}
-                loops = [lc for lc in loops if (lc.i, lc.j) not in dropped]
+                kf_T_cam, pgo_info, loops = close_loops(kf.ids, kf_T_cam, loops, self.cfg.pose_graph, self.noise is not None,
+                                                        kf_depths, self.T_bs, depth)
         times = np.asarray(self.frame_t)
         frame_T = interpolate_poses(kf_t, kf_T_cam, times)
         self.cost_s["loops_and_pgo"] = time.perf_counter() - t_loops

@@ -6,8 +6,8 @@ the verified loops. The SE(2) projection keeps x, y, yaw; roll, pitch and z are 
 """
 from __future__ import annotations
 
-import logging
 import dataclasses
+import logging
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,8 +114,18 @@ def write_pose_graphs(out: Path, graph: PoseGraph3D) -> None:
             f.write(f"{int(vid)} {z:.9g} {r:.9g} {p:.9g}\n")
 
 
-def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray, depth,
-                        method: str = "default", inlier_probability: float | None = 0.99) -> tuple[np.ndarray, dict]:
+def close_loops(kf_ids: list[int], kf_T_cam: np.ndarray, loops: list, cfg: PoseGraphConfig, imu: bool,
+                kf_z: list | None, T_bs: np.ndarray, depth) -> tuple[np.ndarray, dict, list]:
+    """The keyframe graph with its loops optimised (``build_pose_graph``, ``optimise_pose_graph``): the poses
+    (N,4,4), what was done, and the loops kept (those the consistency check did not drop)."""
+    graph = build_pose_graph(kf_ids, kf_T_cam, loops, cfg, imu=imu)
+    T, info = optimise_pose_graph(graph, kf_z, T_bs, depth, inlier_probability=cfg.loop_inlier_probability)
+    dropped = {tuple(e) for e in info["rejected_loops"]}
+    return T, info, [lc for lc in loops if (lc.i, lc.j) not in dropped]
+
+
+def optimise_pose_graph(graph: PoseGraph3D, kf_z: list | None, T_bs: np.ndarray, depth, method: str = "default",
+                        inlier_probability: float | None = PoseGraphConfig.loop_inlier_probability) -> tuple[np.ndarray, dict]:
     """Optimised keyframe camera poses (N,4,4) and what was done, for a graph of ``build_pose_graph`` (its
     first N-1 edges the odometry, the rest loops).
 
