@@ -43,8 +43,8 @@ SENSOR_WAIT_S = 2.0
 DEFAULT_MATCHER = "orb"
 
 
-#: learned (detector-free) matchers as the odometry runs them: each frame is encoded once and its encoding
-#: reused when it becomes the keyframe, and at most ``learned.max_matches`` coarse matches are refined
+#: learned (detector-free) matchers as the odometry runs them: each frame encoded together with its keyframe
+#: (``learned.encode_pairs``), and at most ``learned.max_matches`` coarse matches refined
 LEARNED_MATCHERS = ("marvo", "marvo-nophys", "loftr")
 
 

@@ -36,8 +36,8 @@ class LoopConfig:
     radius_m: float = 3.0
     min_time_gap_s: float = 15.0  # a revisit, not the previous few keyframes
     max_candidates: int = 40  # verification costs a match each
-    # images whose detections or encodings the matcher keeps while the candidates are verified (a learned
-    # matcher's are about 3 MB each), so a keyframe in several candidates is encoded once
+    # images whose detections the matcher keeps while the candidates are verified, so a keyframe in several
+    # candidates is detected once (a learned matcher encodes each pair together for loops and keeps none)
     cache_images: int = 16
     min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
