@@ -218,16 +218,15 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
         t0 = time.perf_counter()
         loops = detect_loops(seq, kf, T, thumbs, matcher, K, cfg.loops, prepare=prepare, lens=lens_distortion(seq))
         t1 = time.perf_counter()
-        T_after, info, kept = T, {"rejected_loops": []}, loops
+        T_after, info = T, {"rejected_loops": []}
         if loops:
             depth = depth_sensor(seq, cfg.depth)
             kf_z = [depth.z_at(x) for x in kf.times] if depth is not None else None
-            T_after, info, kept = close_loops(list(range(len(T))), T, loops, cfg.pose_graph, bool(summary.get("imu")),
+            T_after, info, loops = close_loops(list(range(len(T))), T, loops, cfg.pose_graph, bool(summary.get("imu")),
                                               kf_z, seq.cam0.T_BS, depth)
         t2 = time.perf_counter()
     finally:
         seq.close()
-    dropped, loops = info["rejected_loops"], kept
     out.mkdir(parents=True, exist_ok=True)
     shutil.copy(run / "log.jsonl", out / "log.jsonl")
     write_poses_tum(out / "keyframes.tum", t, T_after)
@@ -235,7 +234,7 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
     pr = loop_precision_recall(sequence_path, out)
     gt_t, gt_T = load_trajectory(sequence_path)
     before, after = evaluate(t, T, gt_t, gt_T), evaluate(t, T_after, gt_t, gt_T)
-    return {"loops": len(loops), "dropped": len(dropped), "precision": pr["precision"], "recall": pr["recall"],
+    return {"loops": len(loops), "dropped": len(info["rejected_loops"]), "precision": pr["precision"], "recall": pr["recall"],
             "true_revisits": pr["true_revisits"], "path_m": after["path_length_m"],
             "ate_se3_before_m": before["ate_se3_m"], "ate_se3_after_m": after["ate_se3_m"],
             "loops_s": t1 - t0, "pgo_s": t2 - t1, "winner": info.get("winner")}

@@ -47,3 +47,10 @@ def right_jacobian_inverse(w: np.ndarray) -> np.ndarray:
         return np.eye(3) + 0.5 * W
     coef = 1.0 / theta**2 - (1.0 + np.cos(theta)) / (2.0 * theta * np.sin(theta))
     return np.eye(3) + 0.5 * W + coef * (W @ W)
+
+
+def axis_information(axis: np.ndarray, sigma_axis: float, sigma_other: float) -> np.ndarray:
+    """(3, 3) information of a rotation error with sigma ``sigma_axis`` (rad) about ``axis`` and ``sigma_other``
+    about the two axes across it (the yaw the images measure about the world's up, the rest held weakly)."""
+    a = np.outer(axis, axis) / float(axis @ axis)
+    return a / sigma_axis**2 + (np.eye(3) - a) / sigma_other**2

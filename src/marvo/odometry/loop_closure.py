@@ -20,6 +20,7 @@ from scipy.spatial import cKDTree
 from marvo.errors import MarvoError
 from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_angle_deg
 from marvo.geometry.two_view import rotation_about_axis, sampson_px, translation_given_rotation
+from marvo.odometry.lie import axis_information
 
 #: a homography with at least this fraction of the essential matrix's inliers means a planar scene
 PLANAR_INLIER_RATIO = 0.8
@@ -114,8 +115,7 @@ def loop_information(u: np.ndarray, length: float, cfg: LoopConfig, R_ij: np.nda
     info[:3, :3] = np.linalg.inv(cov_t)
     info[3:, 3:] = np.eye(3) / cfg.sigma_rot_rad**2
     if yaw_axis_j is not None and sigma_yaw is not None:
-        a = np.outer(yaw_axis_j, yaw_axis_j) / float(yaw_axis_j @ yaw_axis_j)
-        info[3:, 3:] = a / sigma_yaw**2 + (np.eye(3) - a) / cfg.sigma_rot_rad**2
+        info[3:, 3:] = axis_information(yaw_axis_j, sigma_yaw, cfg.sigma_rot_rad)
     return info
 
 

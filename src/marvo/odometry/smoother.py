@@ -16,6 +16,7 @@ import numpy as np
 
 from marvo.odometry.factors import (depth_factor, huber, rotation_factor, scale_ratio_factor, stationary_factor,
                                     visual_factor)
+from marvo.odometry.lie import axis_information
 
 log = logging.getLogger(__name__)
 
@@ -68,8 +69,7 @@ class VisualConstraint:
         """(3, 3) information of the rotation error (camera j axes)."""
         if self.sigma_yaw is None:
             return np.eye(3) / self.sigma_rot**2
-        a = np.outer(self.yaw_axis, self.yaw_axis)
-        return a / self.sigma_yaw**2 + (np.eye(3) - a) / self.sigma_rot**2
+        return axis_information(self.yaw_axis, self.sigma_yaw, self.sigma_rot)
 
 
 @dataclass
