@@ -21,6 +21,12 @@ _MISALIGNMENT_DEG = (1.2, -1.8, 0.9)
 _FORWARD_TILT_DEG = 25.0
 
 
+def pinhole_px(x_c: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """Pixels ``(N, 2)`` of camera-frame points ``(N, 3)``, depths under 1 um held at 1 um."""
+    z = np.maximum(x_c[:, 2], 1e-6)
+    return np.stack([K[0, 0] * x_c[:, 0] / z + K[0, 2], K[1, 1] * x_c[:, 1] / z + K[1, 2]], 1)
+
+
 def _rot_xyz(rx: float, ry: float, rz: float) -> np.ndarray:
     cx, sx, cy, sy, cz, sz = np.cos(rx), np.sin(rx), np.cos(ry), np.sin(ry), np.cos(rz), np.sin(rz)
     Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])

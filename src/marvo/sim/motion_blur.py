@@ -16,6 +16,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from marvo.sim.camera import pinhole_px
+
 #: samples along the flow: at most this many, spaced by at most SAMPLE_SPACING_PX
 MAX_SAMPLES = 64
 SAMPLE_SPACING_PX = 0.5
@@ -29,9 +31,7 @@ def subframe_offsets(exposure_s: float, n: int) -> np.ndarray:
 
 
 def _project(points_w: np.ndarray, T_wc: np.ndarray, K: np.ndarray) -> np.ndarray:
-    x = (points_w - T_wc[:3, 3]) @ T_wc[:3, :3]
-    z = np.maximum(x[:, 2], 1e-6)
-    return np.stack([K[0, 0] * x[:, 0] / z + K[0, 2], K[1, 1] * x[:, 1] / z + K[1, 2]], 1)
+    return pinhole_px((points_w - T_wc[:3, 3]) @ T_wc[:3, :3], K)
 
 
 def pixel_flow(depth: np.ndarray, K: np.ndarray, T_mid: np.ndarray, T_start: np.ndarray, T_end: np.ndarray):

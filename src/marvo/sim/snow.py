@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from marvo.sim.camera import pinhole_px
+
 CELL_M = 0.5
 #: particles are drawn from NEAR_M to FAR_M in front of the lens (farther ones are sub-pixel specks)
 NEAR_M, FAR_M = 0.08, 4.0
@@ -165,7 +167,7 @@ def snow_layer(snow: MarineSnow, times: np.ndarray, poses: list[np.ndarray], K: 
         cam = [(snow.at(parts, float(t)) - T[:3, 3]) @ T[:3, :3] for T, t in ends]
         z = np.maximum(np.minimum(cam[0][:, 2], cam[1][:, 2]), 1e-6)
         big = f * parts["radius"] / z >= MIN_RADIUS_PX
-        both = [_project(c[big], K) for c in cam]
+        both = [pinhole_px(c[big], K) for c in cam]
         streak = np.linalg.norm(both[1] - both[0], axis=1)
         parts = {k: v[big] for k, v in parts.items()}
         steps = np.clip(np.ceil(streak), 1, len(times)).astype(int) if len(times) > 1 else np.ones(len(streak), int)
@@ -181,11 +183,6 @@ def snow_layer(snow: MarineSnow, times: np.ndarray, poses: list[np.ndarray], K: 
     return a.reshape(height, width), shown.reshape(height, width, 3)
 
 
-def _project(x_c: np.ndarray, K: np.ndarray) -> np.ndarray:
-    z = np.where(x_c[:, 2] > 1e-6, x_c[:, 2], 1e-6)
-    return np.stack([K[0, 0] * x_c[:, 0] / z + K[0, 2], K[1, 1] * x_c[:, 1] / z + K[1, 2]], 1)
-
-
 def _draw(snow: MarineSnow, parts: dict, t: float, T: np.ndarray, weight: float, ctx: dict, alpha, light) -> None:
     """Splat ``parts`` as seen from pose ``T`` at time ``t``, with ``weight`` of the exposure."""
     from marvo.sim.lights import _attenuation, _beam
@@ -193,7 +190,7 @@ def _draw(snow: MarineSnow, parts: dict, t: float, T: np.ndarray, weight: float,
     K, width, height, depth, water = ctx["K"], ctx["width"], ctx["height"], ctx["depth"], ctx["water"]
     x_c = (snow.at(parts, t) - T[:3, 3]) @ T[:3, :3]  # world -> camera (R^T (X - c)), row-wise
     z = x_c[:, 2]
-    uv = _project(x_c, K)
+    uv = pinhole_px(x_c, K)
     u, v = uv[:, 0], uv[:, 1]
     keep = (z > NEAR_M) & (z < ctx["far"]) & (u > -MAX_STAMP_PX) & (u < width + MAX_STAMP_PX) & \
            (v > -MAX_STAMP_PX) & (v < height + MAX_STAMP_PX)
