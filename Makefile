@@ -3,7 +3,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-EXTRAS := rosbag,evo,test,baselines,orbslam
+EXTRAS := rosbag,evo,test,baselines,orbslam,video
 
 .PHONY: setup demo test bench clean
 

@@ -93,9 +93,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="each lamp's on-axis irradiance at 1 m, relative to the daylight on the seabed (default 20)")
     s.add_argument("--daylight", type=float, default=1.0,
                    help="ambient light on the seabed as a fraction of the drawn one: 1 (default), small at depth or night")
-    s.add_argument("--compression", choices=["none", "jpeg"], default="none",
-                   help="record the frames through JPEG as a vehicle's recorder does (default none)")
-    s.add_argument("--quality", type=int, default=85, help="JPEG quality 1-100 with --compression jpeg (default 85)")
+    s.add_argument("--compression", choices=["none", "jpeg", "h264"], default="none",
+                   help="record the frames through JPEG stills or H.264 video (x264, needs marvo[video]) as a "
+                        "vehicle's recorder does (default none)")
+    s.add_argument("--quality", type=int, default=85,
+                   help="recording quality 1-100 (default 85): JPEG's quality, or H.264 at CRF 0.51 x (100 - Q)")
     s.add_argument("--imu-grade", choices=_imu_grades(), default="adis16448",
                    help="the IMU part: EuRoC's ADIS16448 (default), or a navigation (HG9900), tactical (HG1700) or "
                         "MEMS (MTi-1) part; docs/simulator.md has their noise and bias figures")

@@ -18,7 +18,7 @@ from marvo.errors import MarvoError
 from marvo.io.atomic import atomic_write_text
 from marvo.io.progress import progress_bar
 from marvo.io.units import parse_size
-from marvo.sim.camera import COMPRESSIONS, CameraRig, record
+from marvo.sim.camera import CameraRig, Recorder, check_recording
 from marvo.sim.imu import IMU_GRADES, ImuSimulator, SimulatedImu
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.render import render_view
@@ -72,8 +72,9 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     on the seabed (``W`` and the veiling light it makes) before the camera meters the scene: 1 as drawn,
     small at depth or at night, where the lamps are the light. A folder that already holds a sequence is
     refused unless ``overwrite``, which deletes it first (its old frames would stay beside the new ones).
-    ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), as a vehicle's recorder
-    does; the water fields stay those of the uncompressed image formation. ``imu_grade`` picks the IMU part
+    ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), ``h264`` records the dive
+    as one H.264 video stream (x264 at CRF 0.51 x (100 - quality), ``sim.camera.Recorder``; needs PyAV), as a
+    vehicle's recorder does; the water fields stay those of the uncompressed image formation. ``imu_grade`` picks the IMU part
     (``sim.imu.IMU_GRADES``: ``adis16448``, EuRoC's, or a ``navigation``, ``tactical`` or ``mems`` part).
     ``caustics`` lays the sunlight caustics of surface waves on the seabed's daylight (``sim.caustics``; they
     fade with depth: a shallow ``seabed_depth``, in metres, shows them); ``snow`` is the marine snow's density
@@ -92,10 +93,7 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     check_rig(lamps)
     if not (np.isfinite(daylight) and 0.0 <= daylight <= 1.0) or (daylight == 0 and not lamps):
         raise MarvoError(f"--daylight {daylight}: use 0 to 1 (0 only with --lights spot or pair: nothing would light the seabed)")
-    if compression not in COMPRESSIONS:
-        raise MarvoError(f"--compression {compression!r}: use one of {', '.join(COMPRESSIONS)}")
-    if not 1 <= int(quality) <= 100 or int(quality) != quality:
-        raise MarvoError(f"--quality {quality}: a JPEG quality is an integer from 1 to 100")
+    check_recording(compression, quality, resolution)
     if imu_grade not in IMU_GRADES:
         raise MarvoError(f"--imu-grade {imu_grade!r}: use one of {', '.join(IMU_GRADES)}")
     if not (np.isfinite(snow) and 0.0 <= snow <= MAX_SNOW_PER_M3):
@@ -180,6 +178,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
             auto = AutoExposure(options["exposure_tau"], rig.rate_hz, float(water_params.exposure),
                                   options["exposure_jitter"], jitter_stream(seed))
         exposures = []
+        recorder = Recorder(options["compression"], options["quality"] or 100, width, height, rig.rate_hz)
 
         def camera_pose(t: float) -> np.ndarray:
             return body_to_world(traj.state(np.array([t])))[0] @ rig.T_BS
@@ -192,12 +191,14 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
             if exposure is not None:
                 exposures.append((int(t_ns), exposure))
             fields = {k: view[k] for k in ("beta", "B_inf", "range", "illumination", "backscatter") if k in view}
-            rgb = record(view["rgb"], options["compression"], options["quality"])
-            writer.add_frame(int(t_ns), rgb, view["depth"], fields)
+            for rgb, (t_rec, depth, recorded_fields) in recorder.push(view["rgb"], (int(t_ns), view["depth"], fields)):
+                writer.add_frame(t_rec, rgb, depth, recorded_fields)
+        for rgb, (t_rec, depth, recorded_fields) in recorder.close():
+            writer.add_frame(t_rec, rgb, depth, recorded_fields)
     if auto is not None:
         _write_exposures(out, exposures)
     _write_dive_yaml(out, seconds, seed, water_params, trajectory, (width, height), rate, camera, traj, offset_pa,
-                     scene, options, effects, exposures)
+                     scene, options, effects, exposures, recorder)
     return out
 
 
@@ -289,7 +290,7 @@ def _write_inertial(writer, traj, noise: SimulatedImu, rng: np.random.Generator,
 
 
 def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, rate, camera, traj, offset_pa, scene,
-                     options, effects=None, exposures=()) -> None:
+                     options, effects=None, exposures=(), recorder=None) -> None:
     record = {
         "generator": "marvo synth dive",
         "arguments": {"seconds": seconds, "seed": int(seed), "water": water.type_name, "trajectory": trajectory,
@@ -322,6 +323,12 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
         drawn["auto_exposure"] = {"frames": EXPOSURE_CSV, "start_gain": float(exposures[0][1].set),
                                   "applied_gain_range": [float(applied.min()), float(applied.max())],
                                   "sensor_gain_max": float(max(e.sensor_gain for _, e in exposures))}
+    if recorder is not None and recorder.compression == "h264":
+        from marvo.sim import camera as cam
+
+        drawn["recording"] = {"codec": "H.264 (x264 via PyAV), 4:2:0", "crf": cam.h264_crf(recorder.quality),
+                              "preset": cam.H264_PRESET, "keyframe_interval_s": cam.H264_KEYFRAME_S,
+                              "bframes": cam.H264_BFRAMES, "kbit_s": round(float(recorder.kbit_s), 1)}
     if drawn:
         record["effects"] = drawn
     atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))
