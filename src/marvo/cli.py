@@ -40,6 +40,12 @@ def _imu_grades() -> list[str]:
     return list(IMU_GRADES)
 
 
+def _seabeds() -> list[str]:
+    from marvo.sim.scene import SEABEDS
+
+    return list(SEABEDS)
+
+
 def _models() -> tuple[str, ...]:
     from marvo.matching.presets import MODELS
 
@@ -98,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "vehicle's recorder does (default none)")
     s.add_argument("--quality", type=int, default=85,
                    help="recording quality 1-100 (default 85): JPEG's quality, or H.264 at CRF 0.51 x (100 - Q)")
+    s.add_argument("--seabed", choices=_seabeds(), default="mixed",
+                   help="the ground: mixed (default: sand, rubble, mud, algae and debris), a single kind, or a "
+                        "structure the dive starts over (pipeline, wreck)")
     s.add_argument("--imu-grade", choices=_imu_grades(), default="adis16448",
                    help="the IMU part: EuRoC's ADIS16448 (default), or a navigation (HG9900), tactical (HG1700) or "
                         "MEMS (MTi-1) part; docs/simulator.md has their noise and bias figures")

@@ -268,3 +268,29 @@ def forward_scatter_inversion(width: int = 320, height: int = 240, waters=("3C",
                              "block_mean_error": float(np.median(np.abs(blocks(recovered) / blocks(albedo) - 1))),
                              "fine_contrast_ratio": fine(recovered) / fine(albedo)})
     return rows
+
+
+def seabed_figures(out_dir, seed: int = 5, seconds: float = 4.1, water: str = "3C", resolution=(320, 240),
+                   rate: float = 5.0) -> dict:
+    """A short dive over every named seabed (``scene.SEABEDS``) into ``out_dir/NAME``, the p50 local contrast
+    of its frames (``sim.realism.local_contrast``), and ``out_dir/seabeds.png``: each dive's last frame,
+    labelled, four to a row (docs/simulator.md, "Named seabeds")."""
+    import cv2
+
+    from marvo.sim.realism import local_contrast
+    from marvo.sim.scene import SEABEDS
+
+    out_dir = Path(out_dir)
+    tiles, contrast = [], {}
+    for name in SEABEDS:
+        d = out_dir / name
+        synth_dive(d, seconds=seconds, seed=seed, water=water, resolution=resolution, rate=rate, progress=False,
+                   seabed=name, overwrite=True)
+        frames = [cv2.imread(str(f)) for f in sorted((d / "mav0" / "cam0" / "data").glob("*.png"))]
+        contrast[name] = float(np.median([local_contrast(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)) for f in frames]))
+        img = frames[-1].copy()
+        cv2.putText(img, name, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.7, (255, 255, 255), 2, cv2.LINE_AA)
+        tiles.append(img)
+    rows = [np.hstack(tiles[k:k + 4]) for k in range(0, len(tiles), 4)]
+    cv2.imwrite(str(out_dir / "seabeds.png"), np.vstack(rows))
+    return contrast

@@ -57,7 +57,8 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
         k = int(np.argmin(np.abs(gt_t - t_frame)))
         T_WC = poses_to_matrices(gt[k:k + 1, 1:4], gt[k:k + 1, 4:8])[0] @ s.cam0.T_BS
         w, h = s.cam0.resolution
-        scene = Seafloor(int(args["seed"]), seabed_depth_m=float(record["scene"]["seabed_depth_m"]))
+        scene = Seafloor(int(args["seed"]), seabed_depth_m=float(record["scene"]["seabed_depth_m"]),
+                         seabed=record["scene"].get("seabed", "mixed"))
         with single_torch_thread():
             again = render_view(scene, T_WC, s.cam0.K, w, h, other, rng=np.random.default_rng(0))["rgb"]
         cam_t = (s.timestamps_ns - s.timestamps_ns[0]) * 1e-9

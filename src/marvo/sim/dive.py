@@ -22,7 +22,7 @@ from marvo.sim.camera import CameraRig, Recorder, check_recording
 from marvo.sim.imu import IMU_GRADES, ImuSimulator, SimulatedImu
 from marvo.sim.pressure import PressureSensor
 from marvo.sim.render import render_view
-from marvo.sim.scene import Seafloor
+from marvo.sim.scene import Seafloor, check_seabed
 from marvo.sim.trajectory import TrajectoryState, make_trajectory
 
 #: first timestamp of every simulated dive (2023-11-14, a plausible clock; readers see nanoseconds)
@@ -64,7 +64,7 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
                overwrite: bool = False, compression: str = "none", quality: int = 85,
                imu_grade: str = "adis16448", caustics: bool = False, snow: float = 0.0, exposure_ms: float = 0.0,
                seabed_depth: float = 15.0, forward_scatter: float = 0.0, auto_exposure: bool = False,
-               exposure_tau: float = 0.5, exposure_jitter: float = 0.01) -> Path:
+               exposure_tau: float = 0.5, exposure_jitter: float = 0.01, seabed: str = "mixed") -> Path:
     """Simulate a dive into the sequence folder ``out``; returns its path.
 
     ``altitude`` (m) replaces the drawn survey altitude; ``lights`` (``none``, ``spot``, ``pair``) fixes
@@ -83,7 +83,9 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     ``forward_scatter`` is the strength of the small-angle scattering blur of the direct signal (``sim.forward_scatter``;
     0 none, 0.5-0.9 physical). ``auto_exposure`` meters every frame and follows it with a first-order
     lag of ``exposure_tau`` seconds, each frame's exposure jittered by ``exposure_jitter`` (rms of the log gain),
-    the noise growing with the analog gain (``sim.exposure``); the per-frame gains go to ``mav0/cam0/exposure.csv``."""
+    the noise growing with the analog gain (``sim.exposure``); the per-frame gains go to ``mav0/cam0/exposure.csv``.
+    ``seabed`` names the ground (``sim.scene.SEABEDS``: ``mixed``, ``sand``, ``gravel``, ``reef``, ``mud``,
+    ``seagrass``, ``pipeline``, ``wreck``); over a pipeline or a wreck the dive starts at the structure."""
     from marvo.sim.exposure import check_auto_exposure
     from marvo.sim.forward_scatter import check_strength
 
@@ -105,13 +107,15 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     if not (np.isfinite(seabed_depth) and 2.0 <= seabed_depth <= 200.0):
         raise MarvoError(f"--seabed-depth {seabed_depth}: use 2 to 200 m below the surface")
     forward_scatter = check_strength(forward_scatter)
+    check_seabed(seabed)
     exposure_tau, exposure_jitter = check_auto_exposure(exposure_tau, exposure_jitter)
     options = {"altitude": None if altitude is None else float(altitude), "lights": lights,
                "lamp_power": float(lamp_power), "daylight": float(daylight), "compression": compression,
                "quality": int(quality) if compression != "none" else None, "imu_grade": imu_grade,
                "caustics": bool(caustics), "snow": float(snow), "exposure_ms": float(exposure_ms),
                "seabed_depth": float(seabed_depth), "forward_scatter": forward_scatter,
-               "auto_exposure": bool(auto_exposure), "exposure_tau": exposure_tau, "exposure_jitter": exposure_jitter}
+               "auto_exposure": bool(auto_exposure), "exposure_tau": exposure_tau, "exposure_jitter": exposure_jitter,
+               "seabed": seabed}
     with single_torch_thread():
         return _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera, progress, lamps, options,
                            overwrite)
@@ -145,7 +149,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
     rig = CameraRig(camera, width, height, float(rate))
     seconds = float(seconds)
     streams = _streams(seed)
-    scene = Seafloor(seed, seabed_depth_m=options["seabed_depth"])
+    scene = Seafloor(seed, seabed_depth_m=options["seabed_depth"], seabed=options["seabed"])
     traj = make_trajectory(trajectory, scene, seconds, seed, camera, options["altitude"])
     _check_submerged(traj, seconds, options["seabed_depth"])
     drawn = sample_water(streams["water"], water, nominal_range_m=None)
@@ -298,7 +302,8 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
                       **options},
         "first_timestamp_ns": T0_NS,
         "scene": {"seabed_depth_m": scene.seabed_depth_m, "tile_size_m": scene.tile_size_m,
-                  "resolution_m": scene.resolution_m},
+                  "resolution_m": scene.resolution_m, "seabed": scene.seabed,
+                  **({"site_xy_heading": [round(v, 4) for v in scene.site]} if scene.site is not None else {})},
         "trajectory": {"speed_m_s": traj.speed, "altitude_m": traj.altitude, "path_length_m": traj.length,
                        "rest_s": traj.rest_s, "ramp_s": traj.ramp_s},
         "water": {"type": water.type_name, "beta_D_coeffs": np.asarray(water.beta_D_coeffs).tolist(),

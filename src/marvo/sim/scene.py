@@ -39,6 +39,50 @@ _MATERIAL_ALBEDO = {
 _MATERIAL_DETAIL = {obj.PIPE: (0.2, 0.0, 0.5), obj.CHAIN: (0.6, 0.0, 0.0), obj.FRAME: (0.1, 0.0, 0.8)}
 
 
+@dataclass(frozen=True)
+class SeabedKind:
+    """What a named seabed fixes of the procedural fields (None: drawn as on the ``mixed`` seabed).
+
+    ``sand`` replaces the sandiness field, ``mud`` and ``algae`` their cover; ``rocks`` is the mean rock count
+    per 4 m cell and ``rock_radius_m`` their radius range; ``gravel_detail`` the weight of the gravel photograph
+    on open ground; ``weed_cover`` how much of the ground's colour the algae replace; ``objects`` keeps the mixed seabed's pipes, chains and frames; ``site`` builds a structure
+    the dive starts over (``pipeline``, ``wreck``)."""
+
+    sand: float | None = None
+    mud: float | None = None
+    algae: float | None = None
+    rocks: float | None = None
+    rock_radius_m: tuple[float, float] = (0.08, 0.63)
+    gravel_detail: float = 0.8
+    weed_cover: float = 0.7
+    objects: bool = False
+    site: str | None = None
+
+
+#: ``marvo synth dive --seabed``: ``mixed`` is the drawn mosaic of sand, rubble, mud, algae and debris
+SEABEDS = {
+    "mixed": SeabedKind(objects=True),
+    "sand": SeabedKind(sand=1.0, mud=0.0, algae=0.0, rocks=0.1),
+    "gravel": SeabedKind(sand=0.0, mud=0.0, algae=0.0, rocks=80.0, rock_radius_m=(0.04, 0.12), gravel_detail=1.0),
+    "reef": SeabedKind(sand=0.0, mud=0.0, rocks=40.0, rock_radius_m=(0.15, 0.6)),
+    "mud": SeabedKind(sand=0.0, mud=1.0, algae=0.0, rocks=1.5, rock_radius_m=(0.05, 0.2), gravel_detail=0.25),
+    "seagrass": SeabedKind(sand=0.0, mud=0.0, algae=1.0, rocks=0.3, weed_cover=0.9),
+    "pipeline": SeabedKind(site="pipeline"),
+    "wreck": SeabedKind(sand=0.0, rocks=3.0, rock_radius_m=(0.05, 0.3), site="wreck"),
+}
+_PIPE_PIECE_M = 2.0  # a pipeline is laid in pieces this long, each resting on the ground at its ends
+_WRECK_RADIUS_M = 8.0  # a wreck's frames and chains lie within this distance of its site
+
+
+def check_seabed(name: str) -> SeabedKind:
+    """The ``SeabedKind`` called ``name``; an unknown name is a one-line error naming the choices."""
+    if name not in SEABEDS:
+        from marvo.errors import MarvoError
+
+        raise MarvoError(f"--seabed {name!r} is unknown; use one of {', '.join(SEABEDS)}")
+    return SEABEDS[name]
+
+
 def _cell_rng(seed: int, tag: int, i: int, j: int) -> np.random.Generator:
     return np.random.default_rng([seed & 0xFFFFFFFF, tag, i & 0xFFFFFFFF, j & 0xFFFFFFFF])
 
@@ -97,8 +141,11 @@ class Seafloor:
     """A deterministic, unbounded procedural seafloor; ``Seafloor(seed)`` is all the matcher room needs."""
 
     def __init__(self, seed: int = 0, seabed_depth_m: float = 15.0, tile_size_m: float = 8.0,
-                 resolution_m: float = 0.025, cache_tiles: int = 48):
+                 resolution_m: float = 0.025, cache_tiles: int = 48, seabed: str = "mixed"):
+        """``seabed`` names the ground (``SEABEDS``); a structure's seabed has a ``site`` ``(x, y, heading)``
+        where a dive starts, over it and along it."""
         self.seed = int(seed)
+        self.seabed, self._kind = seabed, check_seabed(seabed)
         self.seabed_depth_m = float(seabed_depth_m)
         self.tile_size_m = float(tile_size_m)
         self.resolution_m = float(resolution_m)
@@ -109,6 +156,15 @@ class Seafloor:
         rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 99])
         self._ripple_angle = float(rng.uniform(0, np.pi))
         self._ripple_wavelength = float(rng.uniform(0.45, 0.8))
+        self.site: tuple[float, float, float] | None = None
+        self._site_objects: tuple = ()
+        if self._kind.site is not None:
+            site_rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 98])
+            x, y = site_rng.uniform(-60.0, 60.0, 2)
+            self.site = (float(x), float(y), float(site_rng.uniform(-np.pi, np.pi)))
+            self._site_rng = site_rng
+            if self._kind.site == "wreck":
+                self._site_objects = self._wreck(site_rng)
 
     # ---- the terrain as pure functions of world (x, y) --------------------------------------------
     @property
@@ -119,6 +175,8 @@ class Seafloor:
 
     def sandiness(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """1 on open sand (low texture, ripples, no rocks), 0 on rubble ground."""
+        if self._kind.sand is not None:
+            return np.full(np.broadcast(np.asarray(x), np.asarray(y)).shape, self._kind.sand)
         return smoothstep(-0.15, 0.35, fbm(x, y, self.seed * 7 + 1, wavelength=28.0, octaves=3))
 
     def base_height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -143,10 +201,12 @@ class Seafloor:
         centre = np.array([(i + 0.5) * _ROCK_CELL_M]), np.array([(j + 0.5) * _ROCK_CELL_M])
         rubble = 1.0 - float(self.sandiness(*centre)[0])
         field = float(smoothstep(-0.3, 0.4, fbm(*centre, self.seed * 7 + 5, wavelength=20.0, octaves=2))[0])
-        count = rng.poisson(7.0 * rubble * field + 0.2)
+        kind = self._kind
+        count = rng.poisson(7.0 * rubble * field + 0.2 if kind.rocks is None else kind.rocks * (0.5 + field))
         x = (i + rng.uniform(size=count)) * _ROCK_CELL_M
         y = (j + rng.uniform(size=count)) * _ROCK_CELL_M
-        rx = 0.08 + 0.55 * rng.uniform(size=count) ** 2
+        r0, r1 = kind.rock_radius_m
+        rx = r0 + (r1 - r0) * rng.uniform(size=count) ** 2
         ry = rx * rng.uniform(0.5, 1.0, size=count)
         height = np.minimum(rx, ry) * rng.uniform(0.6, 1.2, size=count)
         angle = rng.uniform(0, np.pi, size=count)
@@ -157,6 +217,10 @@ class Seafloor:
 
     @functools.lru_cache(maxsize=1024)
     def objects_in_cell(self, i: int, j: int) -> tuple:
+        if self._kind.site == "pipeline":
+            return self._pipeline_in_cell(i, j)
+        if not self._kind.objects:
+            return ()
         rng = _cell_rng(self.seed, 2, i, j)
         cx = (i + rng.uniform(0.3, 0.7)) * _OBJECT_CELL_M
         cy = (j + rng.uniform(0.3, 0.7)) * _OBJECT_CELL_M
@@ -185,8 +249,59 @@ class Seafloor:
                                  self.base_height(centres[:, 0], centres[:, 1]), link))
         return tuple(out)
 
+    def _pipeline_in_cell(self, i: int, j: int) -> tuple:
+        """The pieces of the pipeline (a straight line through the site, along its heading) in object cell
+        (i, j): ``_PIPE_PIECE_M`` long, each resting on the smooth ground at both ends, one radius for the line."""
+        x0, y0, heading = self.site
+        radius = float(np.random.default_rng([self.seed & 0xFFFFFFFF, 97]).uniform(0.2, 0.4))
+        u = np.array([np.cos(heading), np.sin(heading)])
+        lo, hi = np.array([i, j], dtype=float) * _OBJECT_CELL_M, np.array([i + 1, j + 1], dtype=float) * _OBJECT_CELL_M
+        # the stretch of the line inside the cell (slab clipping), in whole pieces counted from the site
+        t0, t1 = -np.inf, np.inf
+        for k in range(2):
+            if abs(u[k]) < 1e-12:
+                if not lo[k] <= (x0, y0)[k] < hi[k]:
+                    return ()
+                continue
+            a, b = sorted(((lo[k] - (x0, y0)[k]) / u[k], (hi[k] - (x0, y0)[k]) / u[k]))
+            t0, t1 = max(t0, a), min(t1, b)
+        if t1 <= t0:
+            return ()
+        ends = _PIPE_PIECE_M * np.arange(np.floor(t0 / _PIPE_PIECE_M), np.ceil(t1 / _PIPE_PIECE_M) + 1)
+        ex, ey = x0 + ends * u[0], y0 + ends * u[1]
+        z = self.base_height(ex, ey)
+        return tuple(obj.Pipe(float(ex[k]), float(ey[k]), float(ex[k + 1]), float(ey[k + 1]), radius,
+                              float(z[k]), float(z[k + 1])) for k in range(len(ends) - 1)
+                     if (t0 <= ends[k] < t1))
+
+    def _wreck(self, rng: np.random.Generator) -> tuple:
+        """A wreck's debris field around the site: a large frame on the heading (the hull's ribs), smaller
+        frames strewn about, and two chains."""
+        x0, y0, heading = self.site
+        ground = lambda x, y: float(self.base_height(np.array(x), np.array(y)))  # noqa: E731
+        out = [obj.Frame(x0, y0, rng.uniform(5.0, 7.0), rng.uniform(2.0, 3.0), heading, 0.25, 0.35, ground(x0, y0))]
+        for _ in range(int(rng.integers(4, 7))):
+            r, a = _WRECK_RADIUS_M * np.sqrt(rng.uniform(0.05, 1.0)), rng.uniform(0, 2 * np.pi)
+            cx, cy = x0 + r * np.cos(a), y0 + r * np.sin(a)
+            out.append(obj.Frame(cx, cy, rng.uniform(1.0, 3.0), rng.uniform(0.8, 2.0), rng.uniform(0, np.pi),
+                                 rng.uniform(0.1, 0.2), rng.uniform(0.12, 0.3), ground(cx, cy)))
+        for _ in range(2):
+            a, link = rng.uniform(0, np.pi), rng.uniform(0.14, 0.22)
+            s = np.arange(0.0, rng.uniform(5.0, 9.0), 0.8 * link)
+            u, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
+            start = np.array([x0, y0]) + rng.uniform(-3.0, 3.0, 2) - 0.5 * s[-1] * u
+            centres = start + s[:, None] * u + (0.5 * np.sin(2 * np.pi * s / 4.0))[:, None] * n
+            tangent = np.gradient(centres, axis=0)
+            out.append(obj.Chain(centres, np.arctan2(tangent[:, 1], tangent[:, 0]),
+                                 self.base_height(centres[:, 0], centres[:, 1]), link))
+        return tuple(out)
+
     def _objects_near(self, xmin: float, xmax: float, ymin: float, ymax: float) -> list:
         found = []
+        for o in self._site_objects:
+            bx0, bx1, by0, by1 = o.bbox()
+            if bx1 >= xmin and bx0 <= xmax and by1 >= ymin and by0 <= ymax:
+                found.append(o)
         for size, getter, reach in ((_ROCK_CELL_M, self.rocks_in_cell, 1), (_OBJECT_CELL_M, self.objects_in_cell, 1)):
             for i in range(int(np.floor(xmin / size)) - reach, int(np.floor(xmax / size)) + reach + 1):
                 for j in range(int(np.floor(ymin / size)) - reach, int(np.floor(ymax / size)) + reach + 1):
@@ -250,8 +365,12 @@ class Seafloor:
         }
         fields = {k: catmull_rom_upsample(v, f, n) for k, v in coarse.items()}
         fields["sand"] = np.clip(fields["sand"], 0.0, 1.0)
-        fields["mud"] = smoothstep(0.1, 0.6, fields["mud"])
-        fields["algae"] = smoothstep(0.15, 0.55, fields["algae"]) * (1.0 - fields["sand"])
+        kind = self._kind
+        fields["mud"] = smoothstep(0.1, 0.6, fields["mud"]) if kind.mud is None else np.full_like(fields["mud"], kind.mud)
+        if kind.algae is None:
+            fields["algae"] = smoothstep(0.15, 0.55, fields["algae"]) * (1.0 - fields["sand"])
+        else:  # a meadow: the cover, with bare patches where the drawn field is lowest
+            fields["algae"] = kind.algae * smoothstep(-0.8, -0.5, fields["algae"]) * (1.0 - fields["sand"])
         return fields
 
     def _paint(self, fields: dict[str, np.ndarray], material: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -262,9 +381,10 @@ class Seafloor:
         base = sand[..., None] * ground + (1.0 - sand[..., None]) * rubble
         base = base * (1.0 - 0.45 * mud[..., None])
         weed = np.array([0.16, 0.30, 0.12])
-        albedo[:] = base * (1.0 - 0.7 * algae[..., None]) + 0.7 * algae[..., None] * weed
+        cover = self._kind.weed_cover * algae[..., None]
+        albedo[:] = base * (1.0 - cover) + cover * weed
         weights = np.zeros(sand.shape + (len(DETAIL_LAYERS),))
-        weights[..., 0] = 0.8 * (1.0 - sand)
+        weights[..., 0] = self._kind.gravel_detail * (1.0 - sand)
         weights[..., 1] = 0.9 * algae
         for m, colour in _MATERIAL_ALBEDO.items():
             if m == obj.SAND:

@@ -29,6 +29,7 @@ _DS = 0.1          # metres between path samples
 _KNOT_EVERY = 3    # spline knots every 0.3 m: the smoothed path has no detail finer than that
 _TURN_EASE_M = 0.6  # Gaussian sigma on curvature (metres): turns ease in instead of jerking
 _GROUND_SMOOTH_M = 3.0
+_SITE_RUN_IN_M = 3.0  # a dive over a structure (pipeline, wreck) starts this far before its site
 
 
 def _smoothstep5(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -209,9 +210,15 @@ def make_trajectory(kind: str, scene, seconds: float, seed: int, camera: str = "
     path_m = speed * max(seconds - rest_s, 0.0) + 2.0
     spacing = 0.55 * altitude / FOCAL_PER_WIDTH
     curvature = _curvature_profile(kind, path_m, spacing, rng)
-    heading = rng.uniform(-np.pi, np.pi) + np.concatenate([[0.0], np.cumsum(0.5 * (curvature[1:] + curvature[:-1]) * _DS)])
+    heading0 = rng.uniform(-np.pi, np.pi)
+    start = rng.uniform(-100.0, 100.0, 2)
+    site = getattr(scene, "site", None)
+    if site is not None:  # a structure's seabed: start just before its site, heading along it
+        heading0 = site[2]
+        start = np.array(site[:2]) - _SITE_RUN_IN_M * np.array([np.cos(heading0), np.sin(heading0)])
+    heading = heading0 + np.concatenate([[0.0], np.cumsum(0.5 * (curvature[1:] + curvature[:-1]) * _DS)])
     steps = np.stack([np.cos(heading), np.sin(heading)], axis=1)
-    xy = rng.uniform(-100.0, 100.0, 2) + np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (steps[1:] + steps[:-1]) * _DS, axis=0)])
+    xy = start + np.concatenate([[[0.0, 0.0]], np.cumsum(0.5 * (steps[1:] + steps[:-1]) * _DS, axis=0)])
     s = _DS * np.arange(len(xy))
     # follow the highest of the smooth ground under and beside the track, then smooth it over metres
     normal = np.stack([-steps[:, 1], steps[:, 0]], axis=1)
