@@ -47,3 +47,20 @@ def test_underwater_frames_keep_contrast_and_sit_near_middle_grey(views):
     for group, values in contrast.items():
         assert np.median(values) >= TARGET[group], (group, np.round(values, 1))
     assert np.median(contrast["clear"]) > np.median(contrast["coastal"]) > np.median(contrast["turbid"])
+
+
+def test_frame_statistics_read_colour_clipping_and_darkness_off_a_known_frame():
+    """A frame of known parts: a saturated white quarter, a black quarter, a green-blue half (OpenCV's 8-bit
+    Lab, so a* < 0 for green and b* < 0 for blue) and no texture but the edges between them."""
+    from marvo.sim.realism import frame_statistics
+
+    rgb = np.zeros((40, 40, 3), np.uint8)
+    rgb[:20, :20] = 255  # saturated
+    rgb[20:, :] = (20, 140, 160)  # the water's green-blue
+    s = frame_statistics(rgb)
+    assert s["saturated"] == pytest.approx(0.25) and s["dark"] == pytest.approx(0.25)
+    assert s["a"] < -10 and s["b"] < -5  # the median pixel is the green-blue half
+    grey = frame_statistics(np.full((40, 40, 3), 128, np.uint8))
+    assert grey["a"] == pytest.approx(0, abs=1) and grey["b"] == pytest.approx(0, abs=1)
+    assert grey["contrast"] == pytest.approx(0) and grey["saturated"] == grey["dark"] == 0
+    assert s["contrast"] > 10  # the edges

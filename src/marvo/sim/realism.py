@@ -61,3 +61,64 @@ def contrast_table(photos: list[str]) -> tuple[dict[str, list[float]], dict[str,
     if photos:
         rows["real photos"] = [local_contrast(cv2.imread(f)[:, :, ::-1]) for f in photos]
     return rows, brightest
+
+
+#: the lightings of the realism table: (label, ``synth_dive`` options). Daylight at the survey altitude the
+#: trajectory draws (2.2-3 m); the vehicle's lamp pair at 1.5 m with the daylight of 30 m depth (0.2 of the
+#: drawn ambient light) and marine snow, as a lit survey in murky water flies
+LIGHTINGS = (("daylight", {}),
+             ("lamps at 1.5 m", {"lights": "pair", "altitude": 1.5, "daylight": 0.2, "snow": 100.0}))
+SATURATED_LEVEL, DARK_LEVEL = 250, 10
+
+
+def frame_statistics(rgb: np.ndarray) -> dict[str, float]:
+    """Local contrast, the frame's median CIELAB a* and b* (OpenCV's 8-bit Lab, re-centred: 0 is neutral),
+    the share of pixels with a channel at or above ``SATURATED_LEVEL`` and the share whose grey level is at
+    or below ``DARK_LEVEL``."""
+    rgb = np.asarray(rgb)
+    lab = cv2.cvtColor(rgb, cv2.COLOR_RGB2LAB).reshape(-1, 3).astype(np.float64)
+    gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    return {"contrast": local_contrast(rgb), "a": float(np.median(lab[:, 1]) - 128.0),
+            "b": float(np.median(lab[:, 2]) - 128.0), "saturated": float((rgb >= SATURATED_LEVEL).any(axis=2).mean()),
+            "dark": float((gray <= DARK_LEVEL).mean())}
+
+
+def lighting_table(out_dir, photos: list[str], waters=JERLOV_TYPES, seeds=(0, 1), seconds: float = 2.0,
+                   rate: float = 2.5) -> dict[str, list[dict[str, float]]]:
+    """``frame_statistics`` of every frame of short 320x240 dives (``synth_dive``, every effect the lighting
+    names, the mixed seabed) per water group and lighting, and of the ``photos``: ``{label: [stats, ...]}``.
+    The dives go to ``out_dir`` (each one is regenerated)."""
+    from pathlib import Path
+
+    from marvo.sim.dive import synth_dive
+
+    out_dir = Path(out_dir)
+    rows: dict[str, list[dict[str, float]]] = {}
+    jobs = [(w, label, opts, s) for label, opts in LIGHTINGS for w in waters for s in seeds]
+    for water, label, opts, seed in progress_bar(jobs, desc="realism dives", unit="dive"):
+        d = out_dir / f"{water}-{label.split()[0]}-{seed}"
+        synth_dive(d, seconds=seconds, seed=seed, water=water, resolution=(320, 240), rate=rate, progress=False,
+                   overwrite=True, **opts)
+        for f in sorted((d / "mav0" / "cam0" / "data").glob("*.png")):
+            rgb = cv2.cvtColor(cv2.imread(str(f)), cv2.COLOR_BGR2RGB)
+            rows.setdefault(f"{water_group(water)}, {label}", []).append(frame_statistics(rgb))
+    if photos:
+        rows["real photos"] = [frame_statistics(cv2.imread(f)[:, :, ::-1].copy()) for f in photos]
+    return rows
+
+
+def lighting_lines(rows: dict[str, list[dict[str, float]]]) -> list[str]:
+    """The markdown table of ``lighting_table``: p10 / p50 / p90 of the local contrast, the p50 of a* and b*,
+    the mean saturated and dark shares, and whether the p50 contrast lies inside the photos' p10-p90."""
+    real = [r["contrast"] for r in rows.get("real photos", [])]
+    lo, hi = (np.percentile(real, [10, 90]) if real else (np.nan, np.nan))
+    lines = ["| frames | local contrast p10 / p50 / p90 | a* p50 | b* p50 | saturated | dark | p50 within the photos' p10-p90 |",
+             "|---|---|---|---|---|---|---|"]
+    for label, stats in rows.items():
+        c = np.percentile([r["contrast"] for r in stats], [10, 50, 90])
+        inside = "-" if label == "real photos" or not real else ("yes" if lo <= c[1] <= hi else "no")
+        lines.append(f"| {label} ({len(stats)}) | {c[0]:.1f} / {c[1]:.1f} / {c[2]:.1f} | "
+                     f"{np.median([r['a'] for r in stats]):+.1f} | {np.median([r['b'] for r in stats]):+.1f} | "
+                     f"{100 * np.mean([r['saturated'] for r in stats]):.2f} % | "
+                     f"{100 * np.mean([r['dark'] for r in stats]):.2f} % | {inside} |")
+    return lines
