@@ -144,7 +144,7 @@ def test_the_full_runs_lit_and_shallow_dives_pass_their_options_to_the_simulator
 
     accepted = set(inspect.signature(dive_module.synth_dive).parameters)
     extra = [d for d in bench_vo.FULL_DIVES if len(d) > 5]
-    assert {d[5]["label"] for d in extra} == {"lit 1.5 m", "shallow caustics"}
+    assert {d[5]["label"] for d in extra} == {"lit 1.5 m", "shallow caustics", "H.264 q50"}
     seen = []
     monkeypatch.setattr(dive_module, "synth_dive", lambda **kw: seen.append(kw))
     for n, d in enumerate(bench_vo.FULL_DIVES):
@@ -154,3 +154,22 @@ def test_the_full_runs_lit_and_shallow_dives_pass_their_options_to_the_simulator
             assert {k: seen[-1][k] for k in d[5] if k != "label"} == {k: v for k, v in d[5].items() if k != "label"}
             assert "label" not in seen[-1] and bench_vo._dive_name(n, d).endswith(" " + d[5]["label"])
     assert seen[0]["lights"] == "pair" and seen[0]["altitude"] == 1.5 and seen[1]["caustics"] is True
+    assert seen[2]["compression"] == "h264" and seen[2]["quality"] == 50  # the options replace the JPEG default
+    assert seen[0]["compression"] == "none"
+
+
+def test_without_pyav_the_video_dive_is_left_out_and_the_others_keep_their_seeds(tmp_path, monkeypatch):
+    import sys
+
+    from marvo.eval import bench_vo
+
+    monkeypatch.setitem(sys.modules, "av", None)
+    monkeypatch.setitem(sys.modules, "pyorbslam3", None)
+    ran = []
+    monkeypatch.setattr(bench_vo, "FULL_DIVES", [("survey", "3C", 1.0, (32, 24)), ("survey", "7C", 1.0, (32, 24), None,
+                                                bench_vo.H264_7C), ("loop", "3C", 1.0, (32, 24))])
+    monkeypatch.setattr(bench_vo, "_synth", lambda out, seconds, seed, *a: ran.append(seed) or out)
+    monkeypatch.setattr(bench_vo, "run_dive_methods", lambda seq, out, vocabulary, quick: [])
+    results = bench_vo.run_bench(quick=False)
+    assert ran == [0, 2]  # the loop keeps seed 2
+    assert [r["dive"] for r in results] == ["survey 3C 1s seed 0 32x24", "loop 3C 1s seed 2 32x24"]

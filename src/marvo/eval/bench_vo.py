@@ -35,14 +35,16 @@ LIT_9C = {"label": "lit 1.5 m", "altitude": 1.5, "lights": "pair", "snow": 200.0
           "auto_exposure": True, "exposure_ms": 10.0}
 #: ... and of its shallow dive: a seabed 5 m down under the sun's caustics
 SHALLOW_3C = {"label": "shallow caustics", "seabed_depth": 5.0, "caustics": True}
+#: ... and of its 7C survey recorded as H.264 video at quality 50 (CRF 26; ``synth dive --compression h264``)
+H264_7C = {"label": "H.264 q50", "compression": "h264", "quality": 50}
 #: (trajectory, water, seconds, resolution[, JPEG quality[, simulator options]]); a dive's seed is its index, so the
 #: first nine keep the seeds of the earlier 320x240-only tables; every run has a 9C survey and transect, both
 #: resolutions, and a 7C survey recorded through JPEG at quality 50 (``synth dive --compression jpeg``), as a
-#: tether or a bandwidth-limited recorder delivers it
+#: tether or a bandwidth-limited recorder delivers it; the full run also one recorded as H.264 video
 FULL_DIVES = ([(traj, water, 60.0, (320, 240)) for water in ("3C", "7C", "9C") for traj in ("survey", "transect", "loop")]
               + [("survey", "7C", 60.0, (640, 480)), ("survey", "9C", 60.0, (640, 480)), ("transect", "9C", 60.0, (640, 480)),
                  ("survey", "7C", 60.0, (320, 240), 50), ("survey", "9C", 60.0, (320, 240), None, LIT_9C),
-                 ("survey", "3C", 60.0, (320, 240), None, SHALLOW_3C)])
+                 ("survey", "3C", 60.0, (320, 240), None, SHALLOW_3C), ("survey", "7C", 60.0, (320, 240), None, H264_7C)])
 QUICK_DIVES = [("survey", "7C", 20.0, (320, 240)), ("survey", "9C", 20.0, (320, 240)), ("transect", "9C", 20.0, (320, 240)),
                ("survey", "7C", 20.0, (640, 480)), ("survey", "7C", 20.0, (320, 240), 50)]
 RATE_HZ = 10.0
@@ -56,10 +58,10 @@ def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str, re
         from marvo.sim.dive import synth_dive
     except ImportError as err:
         raise MarvoError(f"the dive simulator (marvo.sim.dive) is not available ({err}); it generates the benchmark dives") from err
-    extra = {k: v for k, v in (options or {}).items() if k != "label"}
+    extra = {"compression": "jpeg" if jpeg_quality else "none", "quality": jpeg_quality or 85}
+    extra.update({k: v for k, v in (options or {}).items() if k != "label"})
     synth_dive(out=str(out), seconds=seconds, seed=seed, water=water, trajectory=trajectory, resolution=resolution,
-               rate=RATE_HZ, camera="down", progress=False, compression="jpeg" if jpeg_quality else "none",
-               quality=jpeg_quality or 85, **extra)
+               rate=RATE_HZ, camera="down", progress=False, **extra)
     return out
 
 
@@ -294,9 +296,16 @@ def run_bench(quick: bool = False, progress_json: str | Path | None = None, resu
 
     dives = QUICK_DIVES if quick else FULL_DIVES
     names = [_dive_name(n, dive) for n, dive in enumerate(dives)]
+    left_out = set()
+    try:
+        import av  # noqa: F401
+    except ImportError:  # a dive recorded as video needs PyAV; the others run without it (with their own seeds)
+        left_out = {name for dive, name in zip(dives, names) if (_dive_spec(dive)[5] or {}).get("compression") == "h264"}
+        if left_out:
+            log.warning("PyAV not installed: %s left out (pip install 'marvo[video]')", ", ".join(sorted(left_out)))
     results = _resumed(progress_json, names) if resume else []
     done = {r["dive"] for r in results}
-    if all(name in done for name in names):
+    if all(name in done or name in left_out for name in names):
         return results
     with tempfile.TemporaryDirectory(prefix="marvo_bench_vo_") as tmp:
         tmp = Path(tmp)
@@ -315,6 +324,8 @@ def run_bench(quick: bool = False, progress_json: str | Path | None = None, resu
         for n, (dive, name) in enumerate(zip(dives, names)):
             if name in done:
                 print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}: kept from {progress_json}")
+                continue
+            if name in left_out:
                 continue
             traj, water, seconds, size, quality, options = _dive_spec(dive)
             print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
