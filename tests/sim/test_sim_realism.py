@@ -64,3 +64,23 @@ def test_frame_statistics_read_colour_clipping_and_darkness_off_a_known_frame():
     assert grey["a"] == pytest.approx(0, abs=1) and grey["b"] == pytest.approx(0, abs=1)
     assert grey["contrast"] == pytest.approx(0) and grey["saturated"] == grey["dark"] == 0
     assert s["contrast"] > 10  # the edges
+
+
+def test_the_direct_share_falls_with_turbidity_and_a_lit_dive_uses_its_stored_backscatter(tmp_path):
+    from marvo.errors import MarvoError
+    from marvo.sim.dive import synth_dive
+    from marvo.sim.realism import direct_share
+
+    kw = dict(seconds=0.2, seed=4, resolution=(64, 48), rate=5.0, progress=False)
+    share = {}
+    for w in ("3C", "7C", "9C"):
+        synth_dive(tmp_path / w, water=w, **kw)
+        share[w] = direct_share(tmp_path / w, every=1)["median"]
+    assert 1.0 > share["3C"] > share["7C"] > share["9C"] > 0.0, share
+    # lamps at 1.5 m: the lit water's haze (stored as backscatter) is in the frame; without it the share
+    # would count the haze as seabed signal
+    synth_dive(tmp_path / "lit", water="9C", lights="pair", altitude=1.5, daylight=0.05, **kw)
+    lit = direct_share(tmp_path / "lit", every=1)
+    assert 0.0 < lit["median"] < 0.9 and lit["frames"] == 2
+    with pytest.raises(MarvoError, match="dive.yaml: not found"):
+        direct_share(tmp_path)

@@ -122,3 +122,42 @@ def lighting_lines(rows: dict[str, list[dict[str, float]]]) -> list[str]:
                      f"{100 * np.mean([r['saturated'] for r in stats]):.2f} % | "
                      f"{100 * np.mean([r['dark'] for r in stats]):.2f} % | {inside} |")
     return lines
+
+
+def direct_share(seq_dir, every: int = 10, channel: int = 1) -> dict[str, float]:
+    """How much of a generated dive's recorded signal is the seabed's direct signal, from its stored fields:
+    per frame (every ``every``-th), the median over seabed pixels of ``(I - backscatter) / I`` in ``channel``
+    (green by default), with ``I`` the recorded frame decoded to linear light (noise and compression in it)
+    and the backscatter ``B_inf (1 - exp(-beta_B range))`` (``beta_B`` from ``dive.yaml``), or the stored
+    ``backscatter`` field of a lit dive. Returns the median and the 10th / 90th percentile over the frames."""
+    from pathlib import Path
+
+    import yaml
+
+    from marvo.errors import MarvoError
+    from marvo.io.sequence import Sequence
+    from marvo.physics.sensor import srgb_to_linear
+
+    seq_dir = Path(seq_dir)
+    if not (seq_dir / "dive.yaml").is_file():
+        raise MarvoError(f"{seq_dir / 'dive.yaml'}: not found; pass a dive written by `marvo synth dive`")
+    beta_B = np.asarray(yaml.safe_load((seq_dir / "dive.yaml").read_text())["water"]["beta_B"], np.float64)
+    seq = Sequence.open(seq_dir)
+    shares = []
+    for i in range(0, len(seq), every):
+        f = seq.water(i)
+        linear = srgb_to_linear(seq.image(i, "rgb").astype(np.float64) / 255.0)
+        hit = f["range"] > 0
+        if "backscatter" in f:
+            back = np.asarray(f["backscatter"], np.float64)
+        else:
+            back = np.asarray(f["B_inf"], np.float64) * (1.0 - np.exp(-beta_B * np.asarray(f["range"], np.float64)[..., None]))
+        i_c, b_c = linear[..., channel][hit], back[..., channel][hit]
+        ok = i_c > 0
+        if ok.any():
+            shares.append(float(np.median(np.clip((i_c[ok] - b_c[ok]) / i_c[ok], 0.0, 1.0))))
+    seq.close()
+    if not shares:
+        raise MarvoError(f"{seq_dir}: no frame sees the seabed; the direct signal is nowhere")
+    p10, p50, p90 = np.percentile(shares, [10, 50, 90])
+    return {"frames": len(shares), "median": float(p50), "p10": float(p10), "p90": float(p90)}
