@@ -24,21 +24,29 @@ from marvo.sim.trajectory import make_trajectory
 SECTION = "## Simulator"
 
 
-def measure_render(width: int, height: int, frames: int, camera: str = "down", seed: int = 0) -> dict:
+def measure_render(width: int, height: int, frames: int, camera: str = "down", seed: int = 0,
+                   lights: str = "none") -> dict:
     """Render ``frames`` consecutive 10 Hz frames of a survey at ``width x height``; timings per frame,
-    whole and by stage (geometry = ray casting, shading = albedo and light, water = model + noise + sRGB)."""
+    whole and by stage (geometry = ray casting, shading = albedo and light, water = model + noise + sRGB).
+    With ``lights`` (the lamp rig of ``sim.lights.light_rig``, 20 W each) the survey flies at 1.5 m and each
+    frame is one ``render_view`` call (lamps, their haze and the lit fields), timed whole (no stages)."""
     from marvo.physics.water import sample_water
+    from marvo.sim.lights import light_rig
 
     scene = Seafloor(seed)
-    traj = make_trajectory("survey", scene, 10.0 + frames / 10.0, seed, camera)
+    lamps = light_rig(lights, 20.0)
+    traj = make_trajectory("survey", scene, 10.0 + frames / 10.0, seed, camera, 1.5 if lamps else None)
     rig = CameraRig(camera, width, height, 10.0)
     water = sample_water(np.random.default_rng(seed), "3C")
     noise = np.random.default_rng(seed + 1)
     poses = body_to_world(traj.state(5.0 + np.arange(frames + 1) / 10.0)) @ rig.T_BS
-    render_view(scene, poses[0], rig.K, width, height, water, rng=noise)  # warm-up: bakes the ground
+    render_view(scene, poses[0], rig.K, width, height, water, rng=noise, lamps=lamps)  # warm-up: bakes the ground
     stages = {"geometry": 0.0, "shading": 0.0, "water": 0.0}
     wall, cpu = time.perf_counter(), time.process_time()
     for T in progress_bar(poses[1:], desc=f"bench {width}x{height} {camera}", unit="frame", leave=False):
+        if lamps:
+            render_view(scene, T, rig.K, width, height, water, rng=noise, lamps=lamps)
+            continue
         t0 = time.perf_counter()
         geo = cast_view(scene, T, rig.K, width, height)
         t1 = time.perf_counter()
@@ -49,9 +57,10 @@ def measure_render(width: int, height: int, frames: int, camera: str = "down", s
         for name, dt in zip(stages, (t1 - t0, t2 - t1, t3 - t2)):
             stages[name] += dt
     wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
-    return {"resolution": f"{width}x{height}", "camera": camera, "frames": frames, "fps": frames / wall,
-            "ms_per_frame": 1e3 * wall / frames, "cpu_ms_per_frame": 1e3 * cpu / frames,
-            **{f"{k}_ms_per_frame": 1e3 * v / frames for k, v in stages.items()}}
+    return {"resolution": f"{width}x{height}", "camera": camera if not lamps else f"{camera}, lamps {lights} at 1.5 m",
+            "frames": frames, "fps": frames / wall, "ms_per_frame": 1e3 * wall / frames,
+            "cpu_ms_per_frame": 1e3 * cpu / frames,
+            **{f"{k}_ms_per_frame": None if lamps else 1e3 * v / frames for k, v in stages.items()}}
 
 
 def measure_dive(seconds: float, resolution: tuple[int, int]) -> dict:
@@ -81,8 +90,7 @@ def render_section(results: dict, command: str) -> str:
              "|---|---|---|---|---|---|---|"]
     for r in results["render"]:
         lines.append(f"| {r['resolution']} | {r['camera']} | {r['frames']} | {r['fps']:.2f} | {r['ms_per_frame']:.0f} | "
-                     f"{r['cpu_ms_per_frame']:.0f} | {r['geometry_ms_per_frame']:.0f} / {r['shading_ms_per_frame']:.0f} / "
-                     f"{r['water_ms_per_frame']:.0f} |")
+                     f"{r['cpu_ms_per_frame']:.0f} | {_stages(r)} |")
     if results.get("dive"):
         d = results["dive"]
         lines += ["", f"Whole dive written to disk (`synth_dive`, {d['resolution']}, {d['seconds']:.0f} s, "
@@ -91,15 +99,22 @@ def render_section(results: dict, command: str) -> str:
     return "\n".join(lines)
 
 
+def _stages(r: dict) -> str:
+    if r["geometry_ms_per_frame"] is None:
+        return "- (one render_view call)"
+    return f"{r['geometry_ms_per_frame']:.0f} / {r['shading_ms_per_frame']:.0f} / {r['water_ms_per_frame']:.0f}"
+
+
 def run_bench(quick: bool = False, sizes: tuple[tuple[int, int], ...] = ((640, 480), (320, 240))) -> dict:
     """Every measurement of the section (the ``--json`` content): rendering at each size (and the forward
-    camera at the first), the whole dive and the peak RSS; ``quick`` renders 5 frames per size and skips
-    the forward camera and the whole-dive run."""
+    camera and the lamp pair at the first), the whole dive and the peak RSS; ``quick`` renders 5 frames per
+    size and skips the forward camera, the lamps and the whole-dive run."""
     frames = 5 if quick else 30
     with single_torch_thread():
         render = [measure_render(w, h, frames) for w, h in sizes]
         if not quick:
             render.append(measure_render(*sizes[0], frames, camera="forward"))
+            render.append(measure_render(*sizes[0], frames, lights="pair"))
     results = {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load": os.getloadavg()[0],
                "render": render, "dive": None if quick else measure_dive(6.0, sizes[0])}
     results["peak_rss_mb"] = peak_rss_mb()
@@ -109,8 +124,7 @@ def run_bench(quick: bool = False, sizes: tuple[tuple[int, int], ...] = ((640, 4
 def summary_lines(results: dict) -> list[str]:
     """What ``marvo bench synth`` prints: one line per rendering row, the whole dive, memory and load."""
     lines = [f"{r['resolution']} {r['camera']}: {r['fps']:.2f} frames/s ({r['ms_per_frame']:.0f} ms wall, "
-             f"{r['cpu_ms_per_frame']:.0f} ms CPU; geometry {r['geometry_ms_per_frame']:.0f}, shading "
-             f"{r['shading_ms_per_frame']:.0f}, water {r['water_ms_per_frame']:.0f} ms)" for r in results["render"]]
+             f"{r['cpu_ms_per_frame']:.0f} ms CPU; geometry / shading / water {_stages(r)} ms)" for r in results["render"]]
     if results["dive"]:
         lines.append(f"whole dive {results['dive']['resolution']}: {results['dive']['fps']:.2f} frames/s")
     lines.append(f"peak RSS {results['peak_rss_mb']:.0f} MB, load average {results['load']:.1f}")
