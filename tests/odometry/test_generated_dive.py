@@ -28,6 +28,22 @@ def test_generated_dive_gets_a_pose_per_frame_and_bounded_error(tmp_path):
     from marvo.errors import MarvoError
     from marvo.eval.loop_check import replay_loops
 
+    # the replay's overlap gate reads each keyframe's scene distance out of the log: the constraints' unit-baseline
+    # median depths times the estimated baselines, which come out at the true median depth of the frames seen at
+    # the estimate's scale (this 6 s run's metric scale is off by its Sim(3) scale, about 1.2)
+    from marvo.eval.loop_check import keyframes_of_log
+    from marvo.eval.trajectory import load_trajectory
+    from marvo.io.sequence import Sequence
+    from marvo.odometry.loop_closure import scene_distances
+
+    rows = [json.loads(line) for line in (out / "log.jsonl").read_text().splitlines()]
+    kf = keyframes_of_log(rows)
+    assert len(kf.constraints) >= len(rows) // 2
+    distances = scene_distances(kf, load_trajectory(out / "keyframes.tum")[1])
+    s = Sequence.open(seq)
+    true = np.array([np.median(d[d > 0]) for d in (s.depth(f) for f in kf.frames)])
+    s.close()
+    assert np.median(np.abs(distances * m["sim3_scale"] / true - 1)) < 0.05, (m["sim3_scale"], np.c_[distances, true])
     r = replay_loops(seq, out, tmp_path / "replay")
     assert r["loops"] == 0 and r["true_revisits"] == 0, r
     assert r["ate_se3_after_m"] == r["ate_se3_before_m"] and 0 < r["ate_se3_before_m"] < 0.5 * r["path_m"], r

@@ -157,6 +157,17 @@ def loop_precision_recall(sequence_path, run_dir, min_time_gap_s: float | None =
             "median_rotation_error_deg": float(np.median(errors)) if errors else None}
 
 
+def keyframes_of_log(rows: list[dict]):
+    """What the loop search reads of the odometry's keyframes (``KeyframeLog``: ids, times, frames and the
+    constraints' older keyframe and median depth, for the overlap gate), from a run's ``log.jsonl`` rows."""
+    from types import SimpleNamespace
+
+    constraints = [SimpleNamespace(kf_i=r["constraint_from"], kf_j=r["keyframe"], median_depth=r["median_depth"])
+                   for r in rows if r.get("median_depth") is not None and r.get("constraint_from") is not None]
+    return SimpleNamespace(ids=[int(r["keyframe"]) for r in rows], times=[float(r["t"]) for r in rows],
+                           frames=[int(r["frame"]) for r in rows], constraints=constraints)
+
+
 def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
     """The loop search and pose-graph optimisation of ``marvo run`` again on a finished run's keyframes (a
     ``--no-pgo`` run: ``RUN/keyframes.tum``, ``RUN/log.jsonl``, its matcher from ``RUN/summary.json``), with the
@@ -166,7 +177,6 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
     seconds each part took."""
     import shutil
     import time
-    from types import SimpleNamespace
 
     from marvo.eval.trajectory import evaluate, load_trajectory
     from marvo.io.sequence import Sequence
@@ -195,7 +205,7 @@ def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
         prepare = preprocessor_for(matcher)
         frames = [int(r["frame"]) for r in rows]
         thumbs = [_thumbnail(prepare(seq.image(f))) for f in frames]
-        kf = SimpleNamespace(times=[float(r["t"]) for r in rows], frames=frames)
+        kf = keyframes_of_log(rows)
         t0 = time.perf_counter()
         loops = detect_loops(seq, kf, T, thumbs, matcher, K, cfg.loops, prepare=prepare, lens=lens_distortion(seq))
         t1 = time.perf_counter()

@@ -82,6 +82,10 @@ class KeyframeLog:
             "direction_used": None if cons is None else cons.use_direction,
             "yaw_sigma_deg": None if cons is None or cons.sigma_yaw is None else round(float(np.degrees(cons.sigma_yaw)), 5),
             "scale_log_ratio": None if cons is None or cons.log_ratio is None else round(cons.log_ratio, 5),
+            # the constraint's older keyframe and its unit-baseline median depth: the loop search's scene
+            # distance (loop_closure.scene_distances), also when loops are replayed from this log
+            "constraint_from": None if cons is None else cons.kf_i,
+            "median_depth": None if cons is None or cons.median_depth is None else round(cons.median_depth, 5),
             "match_ms": round(track.match_ms, 2), "backend_ms": None if backend_ms is None else round(backend_ms, 3),
             "position": None if est is None else [round(float(v), 5) for v in np.asarray(est.pose.translation())],
         })
