@@ -44,6 +44,7 @@ def test_a_partial_file_overrides_only_what_it_names(tmp_path):
     ("frontend:\n  min_inliers: 2.5\n", "write an integer"),
     ("frontend:\n  min_inliers: 2\n", "min_inliers must be at least 5"),
     ("loops:\n  rotation: images\n", "loops.rotation is 'yaw', 'estimate' or 'measured'"),
+    ("learned:\n  min_ratio_sigma: 0\n", "learned.min_ratio_sigma must be positive"),
     ("frontend: [1, 2]\n", "expected a mapping"),
     ("frontend:\n  ransac_px: [1\n", "not valid YAML"),
 ])

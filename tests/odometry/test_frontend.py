@@ -62,6 +62,9 @@ def test_scale_ratio_from_two_pairs(scene):
     expected = np.log(np.linalg.norm(t2) / np.linalg.norm(t))
     assert ratio == pytest.approx(expected, abs=1e-6)
     assert 0 < sigma <= 0.011
+    # noise-free points agree exactly, so the sigma is the floor asked for
+    assert scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8)[1] == pytest.approx(0.01)
+    assert scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8, 0.003)[1] == pytest.approx(0.003)
 
 
 def test_coverage_and_adaptive_covariance():
@@ -189,6 +192,7 @@ def test_a_learned_matcher_takes_the_learned_front_end_settings():
     classical = frontend_config(_NoMatcher())
     assert (classical.max_skipped_frames, classical.kf_when_degraded, classical.skip_after_degraded) == (0, True, False)
     assert frontend_config(Learned(), OdometryConfig()) == default
+    assert (default.min_ratio_sigma, classical.min_ratio_sigma) == (0.003, 0.01)  # learned scale ratios: own floor
 
 
 def test_learned_settings_read_from_yaml(tmp_path):

@@ -183,7 +183,7 @@ def front_end_note() -> str:
         meta = json.loads(meta_file.read_text()).get("meta", {}) if meta_file.is_file() else {}
         notes.append(f"MARVO ({name}) runs the shipped `{path.name}` ({meta.get('steps', '?')} steps, "
                      f"{meta.get('stage', '?')}) with `learned.encoding: {cfg.encoding}`, `anchor_reuse: {cfg.anchor_reuse}`, "
-                     f"`max_matches: {cfg.max_matches}`")
+                     f"`max_matches: {cfg.max_matches}`, `min_ratio_sigma: {cfg.min_ratio_sigma}`")
     return "; ".join(notes) + ("; " if notes else "") + "every other setting is the default (`marvo config show`)."
 
 

@@ -48,6 +48,10 @@ class LearnedFrontendConfig:
     # keyframe passes (7C survey 0.129 -> 0.125 %); statistics never renewed gave 1.23 %
     anchor_reuse: int = 4
     weights: str = ""  # a weights file (marvo train matcher's export) instead of the shipped ones; empty: shipped
+    # the floor of a scale ratio's sigma (frontend.min_ratio_sigma for classical matchers): the learned matches'
+    # ratios were right to 0.0026 (MAD against the truth) on the 60 s 3C survey, where ORB's were right to 0.0076,
+    # so the classical floor of 0.01 left the IMU free to bend the speed (docs/odometry.md, "Scale ratios")
+    min_ratio_sigma: float = 0.003
 
 
 @dataclass
@@ -166,6 +170,8 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
          "learned.max_skipped_frames must be >= 0 and max_matches positive"),
         (cfg.learned.encoding in ("pair", "anchored"), "learned.encoding is 'pair' or 'anchored'"),
         (cfg.learned.anchor_reuse >= 0, "learned.anchor_reuse must be >= 0"),
+        (cfg.frontend.min_ratio_sigma > 0 and cfg.learned.min_ratio_sigma > 0,
+         "frontend.min_ratio_sigma and learned.min_ratio_sigma must be positive"),
         (cfg.depth.window_s > 0, "depth.window_s must be positive"),
         (0 < cfg.constraints.variance_scale_min <= cfg.constraints.variance_scale_max,
          "constraints.variance_scale_min must be positive and at most variance_scale_max"),

@@ -68,11 +68,12 @@ def load_matcher(name: str | None, cfg: LearnedFrontendConfig | None = None):
 
 def frontend_config(matcher, cfg: OdometryConfig | None = None) -> FrontendConfig:
     """The front end's settings for ``matcher``: learned matchers match only when a keyframe may be due, after
-    degraded tracks too, and a degraded track alone makes no keyframe."""
+    degraded tracks too, a degraded track alone makes no keyframe, and their scale ratios take their own floor."""
     cfg = cfg or OdometryConfig()
     if getattr(matcher, "name", "") in LEARNED_MATCHERS:
         return replace(cfg.frontend, max_skipped_frames=cfg.learned.max_skipped_frames,
-                       kf_when_degraded=cfg.learned.kf_when_degraded, skip_after_degraded=cfg.learned.skip_after_degraded)
+                       kf_when_degraded=cfg.learned.kf_when_degraded, skip_after_degraded=cfg.learned.skip_after_degraded,
+                       min_ratio_sigma=cfg.learned.min_ratio_sigma)
     return cfg.frontend
 
 

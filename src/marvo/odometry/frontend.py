@@ -40,6 +40,10 @@ class FrontendConfig:
     # so the same seabed point is never the same keypoint)
     ratio_match_px: float = 1.5
     min_ratio_points: int = 8  # points seen in both pairs needed for a scale ratio
+    # the floor of a scale ratio's sigma (log units): the points' spread over their count underestimates it,
+    # since one pair's geometry moves all its depths together (ORB's ratios on the 60 s 3C survey: right to 0.0075,
+    # 83 % of their spreads under 0.003); learned matchers take learned.min_ratio_sigma
+    min_ratio_sigma: float = 0.01
     # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
     # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway); learned
     # matchers take learned.max_skipped_frames
@@ -105,7 +109,8 @@ def rotation_compensated_parallax(p0: np.ndarray, p1: np.ndarray, R: np.ndarray,
 
 
 def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points_j: np.ndarray,
-                    depths_j: np.ndarray, match_px: float, min_points: int) -> tuple[float, float] | None:
+                    depths_j: np.ndarray, match_px: float, min_points: int,
+                    min_sigma: float = 0.01) -> tuple[float, float] | None:
     """log(s_jk / s_ij) from keyframe-j points seen in pair (i, j) and in pair (j, k), with a sigma.
 
     With unit baselines a point at true depth Z in j has depth Z / s_ij in the first pair and Z / s_jk in
@@ -120,7 +125,7 @@ def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points
     logs = np.log(prev_depths_j[idx[hit]]) - np.log(depths_j[hit])
     med = float(np.median(logs))
     mad = float(np.median(np.abs(logs - med))) * 1.4826
-    return med, max(mad / np.sqrt(hit.sum()), 0.01)
+    return med, max(mad / np.sqrt(hit.sum()), min_sigma)
 
 
 class KeyframeTracker:

@@ -82,6 +82,7 @@ class KeyframeLog:
             "direction_used": None if cons is None else cons.use_direction,
             "yaw_sigma_deg": None if cons is None or cons.sigma_yaw is None else round(float(np.degrees(cons.sigma_yaw)), 5),
             "scale_log_ratio": None if cons is None or cons.log_ratio is None else round(cons.log_ratio, 5),
+            "scale_ratio_sigma": None if cons is None or cons.log_ratio is None else round(cons.ratio_sigma, 5),
             # the constraint's older keyframe and its unit-baseline median depth: the loop search's scene
             # distance (loop_closure.scene_distances), also when loops are replayed from this log
             "constraint_from": None if cons is None else cons.kf_i,
@@ -130,7 +131,7 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
         prev = kf.last_points
         if prev is not None and kf.last_constraint is not None and kf.last_constraint.kf_j == k_prev:
             ratio = scale_log_ratio(prev.points, prev.depths, track.kf_points[ok], d_prev[ok],
-                                    cfg.ratio_match_px, cfg.min_ratio_points)
+                                    cfg.ratio_match_px, cfg.min_ratio_points, cfg.min_ratio_sigma)
             if ratio is not None:
                 cons.log_ratio, cons.ratio_sigma = ratio
                 cons.previous_constraint = id(kf.last_constraint)
