@@ -95,7 +95,7 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     check_rig(lamps)
     if not (np.isfinite(daylight) and 0.0 <= daylight <= 1.0) or (daylight == 0 and not lamps):
         raise MarvoError(f"--daylight {daylight}: use 0 to 1 (0 only with --lights spot or pair: nothing would light the seabed)")
-    check_recording(compression, quality, resolution)
+    check_recording(compression, quality, parse_size(resolution))
     if imu_grade not in IMU_GRADES:
         raise MarvoError(f"--imu-grade {imu_grade!r}: use one of {', '.join(IMU_GRADES)}")
     if not (np.isfinite(snow) and 0.0 <= snow <= MAX_SNOW_PER_M3):
