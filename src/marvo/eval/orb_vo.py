@@ -65,7 +65,7 @@ def run_orb_vo(sequence_path, out_tum, progress: bool = False) -> dict:
             d_prev, d_new, ok = unit_baseline_depths(tr.kf_points, tr.frame_points, tr.R, tr.t, K)
             if prev_pts is not None:
                 ratio = scale_log_ratio(prev_pts, prev_depths, tr.kf_points[ok], d_prev[ok],
-                                        cfg.ratio_match_px, cfg.min_ratio_points)
+                                        cfg.ratio_match_px, cfg.min_ratio_points, cfg.min_ratio_sigma)
                 if ratio is not None:
                     length *= float(np.exp(ratio[0]))
             # unit-baseline depths: the next ratio compares baselines, whatever this one's length

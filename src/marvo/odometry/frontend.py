@@ -110,7 +110,7 @@ def rotation_compensated_parallax(p0: np.ndarray, p1: np.ndarray, R: np.ndarray,
 
 def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points_j: np.ndarray,
                     depths_j: np.ndarray, match_px: float, min_points: int,
-                    min_sigma: float = 0.01) -> tuple[float, float] | None:
+                    min_sigma: float = FrontendConfig.min_ratio_sigma) -> tuple[float, float] | None:
     """log(s_jk / s_ij) from keyframe-j points seen in pair (i, j) and in pair (j, k), with a sigma.
 
     With unit baselines a point at true depth Z in j has depth Z / s_ij in the first pair and Z / s_jk in

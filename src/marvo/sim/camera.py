@@ -137,8 +137,10 @@ class Recorder:
     bounded whatever the dive's length. ``close`` drains the rest. ``bytes`` counts the encoded stream
     (``kbit_s``: its bitrate)."""
 
-    def __init__(self, compression: str, quality: int, width: int, height: int, rate_hz: float):
-        self.compression, self.quality, self.rate_hz = compression, int(quality), float(rate_hz)
+    def __init__(self, compression: str, quality: int | None, width: int, height: int, rate_hz: float):
+        """``quality`` 1-100 (None with ``none``: nothing is encoded)."""
+        self.compression, self.rate_hz = compression, float(rate_hz)
+        self.quality = None if compression == "none" else int(quality)
         self.bytes, self.frames = 0, 0
         self._pending: list = []
         if compression != "h264":
@@ -158,6 +160,13 @@ class Recorder:
         enc.open()
         self._encoder, self._decoder = enc, av.CodecContext.create("h264", "r")
         self._decoder.thread_count = 1
+
+    def summary(self) -> dict | None:
+        """What ``dive.yaml`` records of an H.264 recording (codec, CRF, GOP, bitrate); None for stills."""
+        if self.compression != "h264":
+            return None
+        return {"codec": "H.264 (x264 via PyAV), 4:2:0", "crf": h264_crf(self.quality), "preset": H264_PRESET,
+                "keyframe_interval_s": H264_KEYFRAME_S, "bframes": H264_BFRAMES, "kbit_s": round(float(self.kbit_s), 1)}
 
     @property
     def kbit_s(self) -> float | None:

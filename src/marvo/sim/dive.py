@@ -182,7 +182,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
             auto = AutoExposure(options["exposure_tau"], rig.rate_hz, float(water_params.exposure),
                                   options["exposure_jitter"], jitter_stream(seed))
         exposures = []
-        recorder = Recorder(options["compression"], options["quality"] or 100, width, height, rig.rate_hz)
+        recorder = Recorder(options["compression"], options["quality"], width, height, rig.rate_hz)
 
         def camera_pose(t: float) -> np.ndarray:
             return body_to_world(traj.state(np.array([t])))[0] @ rig.T_BS
@@ -328,12 +328,8 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
         drawn["auto_exposure"] = {"frames": EXPOSURE_CSV, "start_gain": float(exposures[0][1].set),
                                   "applied_gain_range": [float(applied.min()), float(applied.max())],
                                   "sensor_gain_max": float(max(e.sensor_gain for _, e in exposures))}
-    if recorder is not None and recorder.compression == "h264":
-        from marvo.sim import camera as cam
-
-        drawn["recording"] = {"codec": "H.264 (x264 via PyAV), 4:2:0", "crf": cam.h264_crf(recorder.quality),
-                              "preset": cam.H264_PRESET, "keyframe_interval_s": cam.H264_KEYFRAME_S,
-                              "bframes": cam.H264_BFRAMES, "kbit_s": round(float(recorder.kbit_s), 1)}
+    if recorder is not None and recorder.summary() is not None:
+        drawn["recording"] = recorder.summary()
     if drawn:
         record["effects"] = drawn
     atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))

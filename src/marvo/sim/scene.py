@@ -83,6 +83,10 @@ def check_seabed(name: str) -> SeabedKind:
     return SEABEDS[name]
 
 
+def _unit(angle: float) -> np.ndarray:
+    return np.array([np.cos(angle), np.sin(angle)])
+
+
 def _cell_rng(seed: int, tag: int, i: int, j: int) -> np.random.Generator:
     return np.random.default_rng([seed & 0xFFFFFFFF, tag, i & 0xFFFFFFFF, j & 0xFFFFFFFF])
 
@@ -162,7 +166,8 @@ class Seafloor:
             site_rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 98])
             x, y = site_rng.uniform(-60.0, 60.0, 2)
             self.site = (float(x), float(y), float(site_rng.uniform(-np.pi, np.pi)))
-            self._site_rng = site_rng
+            if self._kind.site == "pipeline":  # one radius for the whole line
+                self._pipe_radius = float(np.random.default_rng([self.seed & 0xFFFFFFFF, 97]).uniform(0.2, 0.4))
             if self._kind.site == "wreck":
                 self._site_objects = self._wreck(site_rng)
 
@@ -225,7 +230,7 @@ class Seafloor:
         cx = (i + rng.uniform(0.3, 0.7)) * _OBJECT_CELL_M
         cy = (j + rng.uniform(0.3, 0.7)) * _OBJECT_CELL_M
         kind = rng.choice(["pipe", "chain", "frame", "frame+chain", "none"], p=[0.3, 0.2, 0.25, 0.15, 0.1])
-        ground = lambda x, y: float(self.base_height(np.array(x), np.array(y)))  # noqa: E731
+        ground = self._ground
         out = []
         if kind == "pipe":
             half, angle = rng.uniform(4.0, 9.0), rng.uniform(0, np.pi)
@@ -240,20 +245,27 @@ class Seafloor:
             link = rng.uniform(0.14, 0.22)
             s = np.arange(0.0, length, 0.8 * link)
             wiggle = 0.6 * np.sin(2 * np.pi * s / rng.uniform(3.0, 6.0) + rng.uniform(0, 6.3))
-            u = np.array([np.cos(angle), np.sin(angle)])
-            n = np.array([-u[1], u[0]])
-            start = np.array([cx, cy]) - 0.5 * length * u
-            centres = start + s[:, None] * u + wiggle[:, None] * n
-            tangent = np.gradient(centres, axis=0)
-            out.append(obj.Chain(centres, np.arctan2(tangent[:, 1], tangent[:, 0]),
-                                 self.base_height(centres[:, 0], centres[:, 1]), link))
+            out.append(self._chain(np.array([cx, cy]) - 0.5 * length * _unit(angle), angle, s, wiggle, link))
         return tuple(out)
+
+    def _ground(self, x: float, y: float) -> float:
+        """The smooth ground's height at one point (what objects rest on)."""
+        return float(self.base_height(np.array(x), np.array(y)))
+
+    def _chain(self, start: np.ndarray, angle: float, s: np.ndarray, wiggle: np.ndarray, link: float) -> obj.Chain:
+        """A chain whose links lie at distances ``s`` from ``start`` along ``angle``, offset sideways by
+        ``wiggle``, each on the smooth ground."""
+        u = _unit(angle)
+        centres = start + s[:, None] * u + wiggle[:, None] * np.array([-u[1], u[0]])
+        tangent = np.gradient(centres, axis=0)
+        return obj.Chain(centres, np.arctan2(tangent[:, 1], tangent[:, 0]),
+                         self.base_height(centres[:, 0], centres[:, 1]), link)
 
     def _pipeline_in_cell(self, i: int, j: int) -> tuple:
         """The pieces of the pipeline (a straight line through the site, along its heading) in object cell
         (i, j): ``_PIPE_PIECE_M`` long, each resting on the smooth ground at both ends, one radius for the line."""
         x0, y0, heading = self.site
-        radius = float(np.random.default_rng([self.seed & 0xFFFFFFFF, 97]).uniform(0.2, 0.4))
+        radius = self._pipe_radius
         u = np.array([np.cos(heading), np.sin(heading)])
         lo, hi = np.array([i, j], dtype=float) * _OBJECT_CELL_M, np.array([i + 1, j + 1], dtype=float) * _OBJECT_CELL_M
         # the stretch of the line inside the cell (slab clipping), in whole pieces counted from the site
@@ -278,7 +290,7 @@ class Seafloor:
         """A wreck's debris field around the site: a large frame on the heading (the hull's ribs), smaller
         frames strewn about, and two chains."""
         x0, y0, heading = self.site
-        ground = lambda x, y: float(self.base_height(np.array(x), np.array(y)))  # noqa: E731
+        ground = self._ground
         out = [obj.Frame(x0, y0, rng.uniform(5.0, 7.0), rng.uniform(2.0, 3.0), heading, 0.25, 0.35, ground(x0, y0))]
         for _ in range(int(rng.integers(4, 7))):
             r, a = _WRECK_RADIUS_M * np.sqrt(rng.uniform(0.05, 1.0)), rng.uniform(0, 2 * np.pi)
@@ -288,27 +300,21 @@ class Seafloor:
         for _ in range(2):
             a, link = rng.uniform(0, np.pi), rng.uniform(0.14, 0.22)
             s = np.arange(0.0, rng.uniform(5.0, 9.0), 0.8 * link)
-            u, n = np.array([np.cos(a), np.sin(a)]), np.array([-np.sin(a), np.cos(a)])
-            start = np.array([x0, y0]) + rng.uniform(-3.0, 3.0, 2) - 0.5 * s[-1] * u
-            centres = start + s[:, None] * u + (0.5 * np.sin(2 * np.pi * s / 4.0))[:, None] * n
-            tangent = np.gradient(centres, axis=0)
-            out.append(obj.Chain(centres, np.arctan2(tangent[:, 1], tangent[:, 0]),
-                                 self.base_height(centres[:, 0], centres[:, 1]), link))
+            start = np.array([x0, y0]) + rng.uniform(-3.0, 3.0, 2) - 0.5 * s[-1] * _unit(a)
+            out.append(self._chain(start, a, s, 0.5 * np.sin(2 * np.pi * s / 4.0), link))
         return tuple(out)
 
     def _objects_near(self, xmin: float, xmax: float, ymin: float, ymax: float) -> list:
-        found = []
-        for o in self._site_objects:
-            bx0, bx1, by0, by1 = o.bbox()
-            if bx1 >= xmin and bx0 <= xmax and by1 >= ymin and by0 <= ymax:
-                found.append(o)
+        candidates = list(self._site_objects)
         for size, getter, reach in ((_ROCK_CELL_M, self.rocks_in_cell, 1), (_OBJECT_CELL_M, self.objects_in_cell, 1)):
             for i in range(int(np.floor(xmin / size)) - reach, int(np.floor(xmax / size)) + reach + 1):
                 for j in range(int(np.floor(ymin / size)) - reach, int(np.floor(ymax / size)) + reach + 1):
-                    for o in getter(i, j):
-                        bx0, bx1, by0, by1 = o.bbox()
-                        if bx1 >= xmin and bx0 <= xmax and by1 >= ymin and by0 <= ymax:
-                            found.append(o)
+                    candidates.extend(getter(i, j))
+        found = []
+        for o in candidates:
+            bx0, bx1, by0, by1 = o.bbox()
+            if bx1 >= xmin and bx0 <= xmax and by1 >= ymin and by0 <= ymax:
+                found.append(o)
         return found
 
     # ---- tiles -------------------------------------------------------------------------------------
