@@ -64,6 +64,26 @@ def test_preintegration_of_a_stationary_imu_predicts_rest():
     assert pim.deltaTij() == pytest.approx(1.5)
 
 
+def test_preintegration_of_a_moving_imu_fits_a_navigation_grade_noise_model():
+    """On the analytic dive (accelerating, turning), noise-free samples preintegrated over 0.4 s meet the true
+    states within a navigation-grade IMU's noise model. Holding each sample until the next lags the motion
+    by half a sample: that gave chi2 up to 56000 a factor here (15 degrees of freedom)."""
+    nav = ImuCalibration(gyroscope_noise_density=5.8e-7, gyroscope_random_walk=2.8e-10,
+                         accelerometer_noise_density=3.3e-4, accelerometer_random_walk=4.1e-6, rate_hz=200.0)
+    imu = syn.imu_samples(0.0, 12.0)
+    chi2 = []
+    for a in np.arange(1.0, 10.0, 0.4):  # from rest through the ramp into the turns
+        b = a + 0.4
+        pim = gtsam.PreintegratedCombinedMeasurements(preintegration_params(nav), gtsam.imuBias.ConstantBias())
+        preintegrate(pim, imu, a, b)
+        values = gtsam.Values()
+        for key, value in enumerate([syn.body_pose(a), syn.velocity(a), syn.body_pose(b), syn.velocity(b),
+                                     gtsam.imuBias.ConstantBias(), gtsam.imuBias.ConstantBias()], start=1):
+            values.insert(key, value)
+        chi2.append(2 * gtsam.CombinedImuFactor(1, 2, 3, 4, 5, 6, pim).error(values))
+    assert max(chi2) < 1.0
+
+
 def test_preintegration_reports_gap_and_bad_units_raise():
     imu = _stationary_imu(np.eye(3), seconds=3.0)
     gapped = imu[(imu[:, 0] < 1.0e9) | (imu[:, 0] > 1.8e9)]

@@ -114,6 +114,9 @@ class OdometryResult:
     pgo: dict
     log_rows: list[dict]
     summary: dict[str, Any] = field(default_factory=dict)
+    #: (K, 9) each keyframe's velocity in the world and its gyro and accelerometer biases, as the smoother
+    #: ended (before any pose-graph correction); None without an IMU
+    kf_states: np.ndarray | None = None
 
 
 class _Stream:
@@ -498,9 +501,13 @@ class Odometry:
             "faults": self.faults.counts, "matched_frames": self.matched,
             "cost_ms_per_frame": {key: 1e3 * v / max(n, 1) for key, v in self.cost_s.items()},
         }
+        kf_states = None
+        if self.noise is not None:
+            est = [smoother.estimates[j] for j in kf.ids]
+            kf_states = np.array([np.r_[e.velocity, e.bias.gyroscope(), e.bias.accelerometer()] for e in est])
         return OdometryResult(frame_t=times, frame_T=frame_T, frame_ns=np.asarray(self.frame_ns, dtype=np.int64), kf_t=kf_t, kf_T=kf_T_cam, kf_ids=list(kf.ids),
                               kf_frames=list(kf.frames),
-                              loops=loops, pgo=pgo_info, log_rows=kf.rows, summary=summary)
+                              loops=loops, pgo=pgo_info, log_rows=kf.rows, summary=summary, kf_states=kf_states)
 
 
 class _KeyframeImages:

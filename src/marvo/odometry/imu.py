@@ -104,19 +104,26 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
 def preintegrate(pim: gtsam.PreintegratedCombinedMeasurements, imu: np.ndarray, t0_s: float, t1_s: float) -> float:
     """Integrate the IMU between t0 and t1 (seconds) into ``pim``; returns the longest interval used.
 
-    Each sample is held until the next one (zero-order hold), intervals clipped to [t0, t1]. A gap in the
-    log is integrated all the same (the preintegrated covariance grows with dt), so the state is carried
-    across it; the caller warns when the returned interval is long.
+    The intervals run between consecutive samples, clipped to [t0, t1]; each is integrated at its midpoint's
+    reading, linear between the two samples around it (held flat past the log's ends). A zero-order hold
+    (each sample held until the next) lags the motion by half a sample: on a navigation-grade IMU of a
+    generated dive that made the IMU factors at the true states 270x their noise model (chi2 3380 a
+    factor against 12.6 with the midpoint, 15 degrees of freedom; docs/odometry.md, "IMU preintegration").
+    A gap in the log is integrated all the same (the preintegrated covariance grows with dt), so the state
+    is carried across it; the caller warns when the returned interval is long.
     """
     t = imu[:, 0] * 1e-9
     inside = np.flatnonzero((t > t0_s) & (t < t1_s))
     bounds = np.concatenate([[t0_s], t[inside], [t1_s]])
-    first = max(int(np.searchsorted(t, t0_s, side="right")) - 1, 0)
-    rows = np.concatenate([[first], inside]).astype(int)
     dts = np.diff(bounds)
-    for row, dt in zip(rows, dts):
-        if dt > 0:
-            pim.integrateMeasurement(imu[row, 4:7], imu[row, 1:4], float(dt))
+    keep = dts > 0
+    mids = 0.5 * (bounds[:-1] + bounds[1:])[keep]
+    lo = max(int(np.searchsorted(t, t0_s, side="right")) - 1, 0)
+    hi = min(int(np.searchsorted(t, t1_s, side="left")) + 1, len(t))
+    rows = slice(lo, hi)  # the samples around [t0, t1]: interpolation needs no more
+    reading = np.column_stack([np.interp(mids, t[rows], imu[rows, c]) for c in range(1, 7)])
+    for (w, a), dt in zip(zip(reading[:, :3], reading[:, 3:]), dts[keep]):
+        pim.integrateMeasurement(a, w, float(dt))
     return float(dts.max()) if len(dts) else 0.0
 
 

@@ -40,3 +40,17 @@ def write_jsonl(path: Path, rows: list[dict]) -> None:
     with atomic_open(path, "w") as f:
         for row in rows:
             f.write(json.dumps(row, separators=(",", ":")) + "\n")
+
+
+#: keyframe_states.csv's columns, named as in a EuRoC ground truth (state_groundtruth_estimate0/data.csv)
+STATE_COLUMNS = ("v_RS_R_x [m s^-1]", "v_RS_R_y [m s^-1]", "v_RS_R_z [m s^-1]", "b_w_RS_S_x [rad s^-1]",
+                 "b_w_RS_S_y [rad s^-1]", "b_w_RS_S_z [rad s^-1]", "b_a_RS_S_x [m s^-2]", "b_a_RS_S_y [m s^-2]",
+                 "b_a_RS_S_z [m s^-2]")
+
+
+def write_keyframe_states(path: Path, t_ns: np.ndarray, states: np.ndarray) -> None:
+    """Each keyframe's velocity (world) and IMU biases (body), one CSV row per keyframe at its exact time."""
+    with atomic_open(path, "w") as f:
+        f.write("#timestamp [ns]," + ",".join(STATE_COLUMNS) + "\n")
+        for t, row in zip(np.asarray(t_ns, dtype=np.int64), np.asarray(states, float)):
+            f.write(f"{int(t)}," + ",".join(f"{v:.9g}" for v in row) + "\n")

@@ -22,7 +22,7 @@ from marvo.io.sequence import Sequence
 from marvo.odometry.config import OdometryConfig, config_to_dict, validate_config
 # the matcher the odometry runs by default, and how it runs learned ones, are the estimator's
 from marvo.odometry.estimator import DEFAULT_MATCHER, LEARNED_MATCHERS, Faults, Odometry, frontend_config, load_matcher  # noqa: F401
-from marvo.odometry.outputs import write_jsonl, write_poses_tum
+from marvo.odometry.outputs import write_jsonl, write_keyframe_states, write_poses_tum
 from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, imu_noise, lens_distortion
 
 log = logging.getLogger("marvo.odometry")
@@ -103,7 +103,7 @@ def _overlap(t_sensor: np.ndarray, t_camera: np.ndarray) -> float:
 
 
 #: every file a run may write into its folder
-RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "pose_graph.g2o", "pose_graph_se2.g2o", "pose_graph_se2_aside.txt",
+RUN_OUTPUTS = ("trajectory.tum", "keyframes.tum", "keyframe_states.csv", "pose_graph.g2o", "pose_graph_se2.g2o", "pose_graph_se2_aside.txt",
                "log.jsonl", "summary.json", "metrics.json", "top_view.png", "depth.png", "error.png")
 
 
@@ -207,3 +207,5 @@ def write_outputs(out: Path, result, cfg: OdometryConfig) -> None:
     write_poses_tum(out / "trajectory.tum", result.frame_t, result.frame_T, result.frame_ns)
     write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, result.frame_ns[np.asarray(result.kf_frames, int)])
     write_jsonl(out / "log.jsonl", result.log_rows)
+    if result.kf_states is not None:
+        write_keyframe_states(out / "keyframe_states.csv", result.frame_ns[np.asarray(result.kf_frames, int)], result.kf_states)
