@@ -59,3 +59,11 @@ def test_a_lit_render_row_is_timed_whole_and_printed_without_stages():
     section = render_section(results, "marvo bench synth")
     assert "| 48x36 | down, lamps pair at 1.5 m | 2 |" in section and "- (one render_view call)" in section
     assert any("lamps pair" in line for line in summary_lines(results))
+
+
+def test_contact_sheet_title_names_the_options_that_differ_from_the_defaults():
+    from marvo.sim.contact_sheet import _flags
+
+    assert _flags({"altitude": 1.5, "lights": "pair", "daylight": 0.2, "seabed": "mixed", "snow": 0.0,
+                   "auto_exposure": True}) == " --altitude 1.5 --lights pair --daylight 0.2 --auto-exposure"
+    assert _flags({"altitude": None, "lights": "none", "daylight": 1.0, "seabed": "mixed"}) == ""

@@ -13,7 +13,7 @@ from pathlib import Path
 
 def demo_command(out: str = "demo_out", seconds: float = 20.0, seed: int = 0) -> int:
     """CLI handler of ``marvo demo [--out DIR --seconds S --seed N]``."""
-    from marvo.eval.demo import DEMO_RESOLUTION, DEMO_WATER, demo_report
+    from marvo.eval.demo import DEMO_OPTIONS, DEMO_RESOLUTION, DEMO_WATER, demo_report
     from marvo.eval.report import run_with_report
     from marvo.io.atomic import atomic_write_text
     from marvo.sim.contact_sheet import write_contact_sheet
@@ -25,15 +25,16 @@ def demo_command(out: str = "demo_out", seconds: float = 20.0, seed: int = 0) ->
     seq_dir, run_dir = root / "dive", root / "run"
     timings = {}
 
-    print(f"[1/3] simulating a {seconds:g} s survey dive in Jerlov {DEMO_WATER} water -> {seq_dir}")
+    print(f"[1/3] simulating a {seconds:g} s lit survey dive in Jerlov {DEMO_WATER} water -> {seq_dir}")
     t0 = time.perf_counter()
     synth_dive(out=str(seq_dir), seconds=seconds, seed=seed, water=DEMO_WATER, trajectory="survey",
-               resolution=DEMO_RESOLUTION, rate=10.0, camera="down", overwrite=True)
+               resolution=DEMO_RESOLUTION, rate=10.0, camera="down", overwrite=True, **DEMO_OPTIONS)
     timings["simulate_s"] = time.perf_counter() - t0
 
     sheet = root / "contact_sheet.png"
     print(f"[2/3] contact sheet -> {sheet}")
-    write_contact_sheet(str(seq_dir), str(sheet))
+    # a frame on the first leg, over the reef's boulders (the middle one falls in the turn)
+    write_contact_sheet(str(seq_dir), str(sheet), frame=int(seconds * 10.0) // 4)
 
     print(f"[3/3] odometry (matcher, IMU, pressure, loop closures, pose-graph optimisation) -> {run_dir}")
     t0 = time.perf_counter()

@@ -23,11 +23,30 @@ def _dive_record(seq: Path) -> dict:
     return record
 
 
+#: the dive options a title names when they differ from ``synth_dive``'s defaults, as ``marvo synth dive`` flags
+_TITLE_OPTIONS = ("altitude", "lights", "daylight", "seabed", "snow", "caustics", "compression", "forward_scatter",
+                  "auto_exposure", "exposure_ms")
+
+
+def _flags(args: dict) -> str:
+    import inspect
+
+    from marvo.sim.dive import synth_dive
+
+    defaults = {k: v.default for k, v in inspect.signature(synth_dive).parameters.items()}
+    out = []
+    for key in _TITLE_OPTIONS:
+        if key in args and args[key] != defaults.get(key):
+            flag = "--" + key.replace("_", "-")
+            out.append(flag if args[key] is True else f"{flag} {args[key]:g}" if isinstance(args[key], float) else f"{flag} {args[key]}")
+    return (" " + " ".join(out)) if out else ""
+
+
 def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | None = None) -> Path:
     """Write the contact sheet of the dive in ``seq_dir`` to ``out_png``; returns its path.
 
     ``frame`` (default: the middle one) is shown as recorded and rendered again in ``other_water``
-    (a Jerlov type), from the same pose, with the same scene.
+    (a Jerlov type), from the same pose, with the same scene, lamps and daylight, metered as the dive was.
     """
     import matplotlib
 
@@ -37,9 +56,12 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
     from marvo.io.rotations import poses_to_matrices
     from marvo.io.sequence import Sequence
     from marvo.physics.water import sample_water
-    from marvo.sim.dive import single_torch_thread
+    from marvo.sim.camera import CameraRig
+    from marvo.sim.dive import _metered_water, single_torch_thread
+    from marvo.sim.lights import light_rig
     from marvo.sim.render import render_view
     from marvo.sim.scene import Seafloor
+    from marvo.sim.trajectory import make_trajectory
 
     seq = Path(seq_dir)
     record = _dive_record(seq)
@@ -59,8 +81,18 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
         w, h = s.cam0.resolution
         scene = Seafloor(int(args["seed"]), seabed_depth_m=float(record["scene"]["seabed_depth_m"]),
                          seabed=record["scene"].get("seabed", "mixed"))
+        lamps = light_rig(args.get("lights", "none"), float(args.get("lamp_power", 20.0)))
+        daylight = float(args.get("daylight", 1.0))
+        if daylight != 1.0:
+            from dataclasses import replace
+
+            other = replace(other, W=other.W * daylight, B_inf=other.B_inf * daylight)
         with single_torch_thread():
-            again = render_view(scene, T_WC, s.cam0.K, w, h, other, rng=np.random.default_rng(0))["rgb"]
+            traj = make_trajectory(args["trajectory"], scene, float(args["seconds"]), int(args["seed"]), args["camera"],
+                                   args.get("altitude"))
+            rig = CameraRig(args["camera"], w, h, float(args["rate"]))
+            other = _metered_water(other, scene, traj, rig, lamps, frame_meter=bool(args.get("auto_exposure", False)))
+            again = render_view(scene, T_WC, s.cam0.K, w, h, other, rng=np.random.default_rng(0), lamps=lamps)["rgb"]
         cam_t = (s.timestamps_ns - s.timestamps_ns[0]) * 1e-9
         imu_t = (s.imu_t_ns - s.imu_t_ns[0]) * 1e-9
         depth_p = s.depth_from_pressure()
@@ -100,7 +132,8 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
         ax.invert_yaxis(); ax.set_xlabel("t [s]"); ax.set_ylabel("depth [m]")
         ax.set_title("pressure sensor as depth"); ax.legend(fontsize=8)
         fig.suptitle(f"{seq.name}: marvo synth dive --seed {args['seed']} --seconds {args['seconds']} "
-                     f"--trajectory {args['trajectory']} --camera {args['camera']} --resolution {args['resolution']}")
+                     f"--trajectory {args['trajectory']} --camera {args['camera']} --resolution {args['resolution']}"
+                     + _flags(args))
         fig.tight_layout()
         buf = io.BytesIO()
         fig.savefig(buf, format="png", dpi=80)
