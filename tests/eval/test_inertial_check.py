@@ -79,3 +79,22 @@ def test_missing_inputs_are_one_line_errors(dive_and_run, tmp_path):
     bad.write_text("#t,a\n1,2\n")
     with pytest.raises(MarvoError, match="columns"):
         read_keyframe_states(bad)
+
+
+def test_a_keyframe_at_rest_is_held_at_zero_velocity(dive_and_run, tmp_path):
+    """The dive rests for its first 1.5 s; with the zero-velocity update the still keyframes' speed stays
+    well under what the position factor alone left (1.8-2.1 mm/s on this dive)."""
+    from dataclasses import replace
+
+    from marvo.odometry.config import OdometryConfig
+
+    dive, run = dive_and_run
+    cfg = OdometryConfig()
+    cfg = replace(cfg, smoother=replace(cfg.smoother, stationary_velocity_sigma=0.0))
+    run_sequence(dive, tmp_path / "off", matcher="orb", use_pgo=False, progress=False, config=cfg)
+    speeds = {}
+    for name, folder in (("on", run), ("off", tmp_path / "off")):
+        t, states = read_keyframe_states(folder / "keyframe_states.csv")
+        still = t - t[0] < 1.4
+        speeds[name] = np.linalg.norm(states[still, :3], axis=1).max()
+    assert speeds["on"] < 0.0012 and speeds["on"] < 0.6 * speeds["off"]

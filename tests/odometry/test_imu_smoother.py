@@ -33,6 +33,21 @@ def test_stationary_imu_reads_plus_g_up_and_init_levels_it():
     np.testing.assert_allclose(init.R_wb[2], R_wb[2], atol=1e-9)
 
 
+def test_static_initialisation_takes_the_rest_before_the_vehicle_pushes_off():
+    """At rest for 1.5 s, then a forward push of up to 0.2 m/s^2: the accelerometer's norm barely moves while
+    the vehicle pushes, so a window scored on it could land on the push and tilt the first attitude by
+    push / g (up to 18 mrad on 9 of these 20 noise draws). Scored on the accelerometer vector, with ties
+    going to the earliest window, the tilt stays within the noise (0.2 mrad per axis)."""
+    t = np.arange(0, 6.0, 1 / 200.0)
+    push = 0.2 * np.sin(np.pi * np.clip((t - 1.5) / 2.5, 0, 1)) ** 2
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        acc = np.column_stack([push, np.zeros_like(t), np.full_like(t, syn.GRAVITY)]) + rng.normal(0, 0.028, (len(t), 3))
+        init = static_initialisation(np.column_stack([t * 1e9, rng.normal(0, 0.0024, (len(t), 3)), acc]), 0.0)
+        assert abs(init.R_wb[2, 0]) < 1e-3, (seed, init.window)  # the world's up seen along the body's x
+        assert init.window[1] <= 1.5
+
+
 def test_preintegration_takes_the_calibrations_gravity():
     """A calibration's own g (here 9.78, as near the equator) is the one the preintegration subtracts; a
     vehicle at rest under it is predicted at rest only with that g."""

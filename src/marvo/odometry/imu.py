@@ -43,6 +43,9 @@ class StaticInit:
 
 #: stillness score (accel-norm std + g * gyro std) below which a window counts as low-motion
 LOW_MOTION_SCORE = 1.5
+#: windows whose accelerometer-vector score is within this share of the stillest tie, and the earliest wins:
+#: on four generated 60 s dives the windows at rest scored 0.087-0.092 and one in steady cruise 0.091
+STILL_TIE = 0.1
 
 
 def rotation_aligning(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -66,7 +69,11 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
     """Gravity direction and gyro bias from the stillest ``window_s`` of IMU in the first ``search_s``.
 
     ``imu`` is (N, 7): t_ns, w (rad/s), a (m/s^2) in the IMU frame; ``R_bi`` rotates IMU into body axes.
-    Stillness is the spread of the accelerometer norm and of the gyro; the window with the least wins.
+    Stillness is the spread of the accelerometer vector and of the gyro: the accelerometer's norm hardly moves
+    when the vehicle starts pushing forward (0.1 m/s^2 ahead changes it by 5e-4), so a window over the start
+    of the motion could score stillest and tilt the first attitude by the push over g. Windows within
+    ``STILL_TIE`` of the stillest count as ties, and the earliest of them wins: a dive starts at rest.
+    Whether the window is still enough (``low_motion``) is judged on the spread of the accelerometer norm.
     """
     t = imu[:, 0] * 1e-9
     sel = (t >= t_start_s - window_s) & (t <= t_start_s + search_s)
@@ -77,14 +84,14 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
         w, a = w @ R_bi.T, a @ R_bi.T
     rate = max(1.0, (len(t) - 1) / max(t[-1] - t[0], 1e-9))
     n = max(5, min(len(t), int(round(window_s * rate))))
-    best = None
-    for start in range(0, len(t) - n + 1, max(1, n // 4)):
-        aw, ww = a[start:start + n], w[start:start + n]
-        score = float(np.std(np.linalg.norm(aw, axis=1)) + np.linalg.norm(np.std(ww, axis=0)) * STANDARD_GRAVITY_M_S2)
-        if best is None or score < best[0]:
-            best = (score, start)
-    score, start = best
+    starts = list(range(0, len(t) - n + 1, max(1, n // 4)))
+    spin = [float(np.linalg.norm(np.std(w[i:i + n], axis=0))) * STANDARD_GRAVITY_M_S2 for i in starts]
+    vector = [float(np.linalg.norm(np.std(a[i:i + n], axis=0))) + g for i, g in zip(starts, spin)]
+    best = min(vector)
+    k = next(j for j, v in enumerate(vector) if v <= best * (1.0 + STILL_TIE))
+    start = starts[k]
     aw, ww = a[start:start + n], w[start:start + n]
+    score = float(np.std(np.linalg.norm(aw, axis=1))) + spin[k]
     f = aw.mean(axis=0)
     g = float(np.linalg.norm(f))
     if not 5.0 < g < 15.0:
