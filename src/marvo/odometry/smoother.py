@@ -98,7 +98,7 @@ class SmootherConfig:
     first_scale_sigma_with_depth: float = 2.0  # log-units: a hint only, pressure may observe the scale
     min_baseline_m: float = 0.02  # floor of a visual factor's initial log-baseline (m), and of a usable no-IMU speed
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
-    stationary_velocity_sigma: float = 0.002  # m/s: a keyframe the images call still is at rest (a zero-velocity update); the position factor alone let the 60 s 7C transect's estimate creep at 7 mm/s while at rest, so its accelerometer bias went unfitted; 0 turns it off
+    stationary_velocity_sigma: float = 0.002  # m/s: a keyframe pair the images call still is at rest (a zero-velocity update, Huber-robust); the position factor alone let the 60 s 7C transect's estimate creep at 7 mm/s while at rest, so its accelerometer bias went unfitted. Under 0.5 px of parallax a scene 10 m away may still have moved 2 cm: a forward camera drifting slowly may want it looser; 0 turns it off
     huber_k: float = 1.345  # Huber kernel width of the visual and depth factors (in sigmas)
     relinearize_threshold: float = 0.01  # ISAM2's relinearisation threshold
     relinearize_skip: int = 1  # every update: skipping (5) cut p50 11 -> 4 ms but broke monocular convergence
