@@ -51,6 +51,7 @@ def inertial_check(sequence_path, run_dir, window_s: float = 10.0, tilt_rows: in
     from marvo.io.sequence import Sequence
     from marvo.io.rotations import poses_to_matrices
     from marvo.io.tables import ns_to_seconds
+    from marvo.io.units import STANDARD_GRAVITY_M_S2
     from marvo.odometry.factors import depth_residual
     from marvo.odometry.imu import preintegrate, preintegration_params
     from marvo.odometry.sensors import depth_sensor, imu_noise
@@ -116,7 +117,7 @@ def inertial_check(sequence_path, run_dir, window_s: float = 10.0, tilt_rows: in
 
     R_est = T_kf[:, :3, :3] @ T_bs[:3, :3].T  # body in world
     up_err = np.einsum("nji,j->ni", R_est, [0, 0, 1.0]) - np.einsum("nji,j->ni", T_true[:, :3, :3], [0, 0, 1.0])
-    g = noise.gravity_m_s2 if noise is not None else 9.80665
+    g = noise.gravity_m_s2 if noise is not None else STANDARD_GRAVITY_M_S2
     picks = np.unique(np.linspace(0, len(t_kf) - 1, max(tilt_rows, 1)).round().astype(int))
     out["tilt"] = [{"t_s": float(t_kf[n] - t_kf[0]), "up_error_mrad": (1e3 * up_err[n, :2]).tolist(),
                     "true_accel_bias_over_g_mrad": (1e3 * ba_true[n, :2] / g).tolist(),

@@ -86,7 +86,7 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
     n = max(5, min(len(t), int(round(window_s * rate))))
     starts = list(range(0, len(t) - n + 1, max(1, n // 4)))
     spin = [float(np.linalg.norm(np.std(w[i:i + n], axis=0))) * STANDARD_GRAVITY_M_S2 for i in starts]
-    vector = [float(np.linalg.norm(np.std(a[i:i + n], axis=0))) + g for i, g in zip(starts, spin)]
+    vector = [float(np.linalg.norm(np.std(a[i:i + n], axis=0))) + s for i, s in zip(starts, spin)]
     best = min(vector)
     k = next(j for j, v in enumerate(vector) if v <= best * (1.0 + STILL_TIE))
     start = starts[k]
@@ -115,7 +115,7 @@ def preintegrate(pim: gtsam.PreintegratedCombinedMeasurements, imu: np.ndarray, 
     reading, linear between the two samples around it (held flat past the log's ends). A zero-order hold
     (each sample held until the next) lags the motion by half a sample: on a navigation-grade IMU of a
     generated dive that made the IMU factors at the true states 270x their noise model (chi2 3380 a
-    factor against 12.6 with the midpoint, 15 degrees of freedom; docs/odometry.md, "IMU preintegration").
+    factor against 12.6 with the midpoint, 15 degrees of freedom; docs/odometry.md, "Metric scale on a transect").
     A gap in the log is integrated all the same (the preintegrated covariance grows with dt), so the state
     is carried across it; the caller warns when the returned interval is long.
     """

@@ -139,7 +139,7 @@ def blur_approximation_error(width: int = 640, height: int = 480, exposure_ms: f
     takes (the exact one renders ``subframes`` views)."""
     from marvo.physics.sensor import linear_to_srgb
     from marvo.physics.water import sample_water
-    from marvo.sim.dive import _metered_water
+    from marvo.sim.dive import exposed_water
     from marvo.sim.lights import light_rig
     from marvo.sim.motion_blur import blur_length_px, exposure_average
 
@@ -147,10 +147,8 @@ def blur_approximation_error(width: int = 640, height: int = 480, exposure_ms: f
     rig = CameraRig("down", width, height, 10.0)
     traj = make_trajectory("survey", scene, t + 1.0, seed, "down")
     lamps = light_rig("pair", 20.0)
-    drawn = sample_water(np.random.default_rng(seed), "3C", nominal_range_m=None)
-    from dataclasses import replace
-
-    water = _metered_water(replace(drawn, W=drawn.W * 0.3, B_inf=drawn.B_inf * 0.3), scene, traj, rig, lamps)
+    water = exposed_water(sample_water(np.random.default_rng(seed), "3C", nominal_range_m=None), 0.3, scene, traj,
+                          rig, lamps)
 
     def pose(s: float) -> np.ndarray:
         return body_to_world(traj.state(np.array([s])))[0] @ rig.T_BS

@@ -57,7 +57,7 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
     from marvo.io.sequence import Sequence
     from marvo.physics.water import sample_water
     from marvo.sim.camera import CameraRig
-    from marvo.sim.dive import _metered_water, single_torch_thread
+    from marvo.sim.dive import exposed_water, single_torch_thread
     from marvo.sim.lights import light_rig
     from marvo.sim.render import render_view
     from marvo.sim.scene import Seafloor
@@ -82,16 +82,12 @@ def write_contact_sheet(seq_dir, out_png, other_water: str = "9C", frame: int | 
         scene = Seafloor(int(args["seed"]), seabed_depth_m=float(record["scene"]["seabed_depth_m"]),
                          seabed=record["scene"].get("seabed", "mixed"))
         lamps = light_rig(args.get("lights", "none"), float(args.get("lamp_power", 20.0)))
-        daylight = float(args.get("daylight", 1.0))
-        if daylight != 1.0:
-            from dataclasses import replace
-
-            other = replace(other, W=other.W * daylight, B_inf=other.B_inf * daylight)
         with single_torch_thread():
             traj = make_trajectory(args["trajectory"], scene, float(args["seconds"]), int(args["seed"]), args["camera"],
                                    args.get("altitude"))
             rig = CameraRig(args["camera"], w, h, float(args["rate"]))
-            other = _metered_water(other, scene, traj, rig, lamps, frame_meter=bool(args.get("auto_exposure", False)))
+            other = exposed_water(other, float(args.get("daylight", 1.0)), scene, traj, rig, lamps,
+                                  bool(args.get("auto_exposure", False)))
             again = render_view(scene, T_WC, s.cam0.K, w, h, other, rng=np.random.default_rng(0), lamps=lamps)["rgb"]
         cam_t = (s.timestamps_ns - s.timestamps_ns[0]) * 1e-9
         imu_t = (s.imu_t_ns - s.imu_t_ns[0]) * 1e-9

@@ -153,11 +153,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
     traj = make_trajectory(trajectory, scene, seconds, seed, camera, options["altitude"])
     _check_submerged(traj, seconds, options["seabed_depth"])
     drawn = sample_water(streams["water"], water, nominal_range_m=None)
-    if options["daylight"] != 1.0:
-        from dataclasses import replace
-
-        drawn = replace(drawn, W=drawn.W * options["daylight"], B_inf=drawn.B_inf * options["daylight"])
-    water_params = _metered_water(drawn, scene, traj, rig, lamps, frame_meter=options["auto_exposure"])
+    water_params = exposed_water(drawn, options["daylight"], scene, traj, rig, lamps, options["auto_exposure"])
     imu_noise = IMU_GRADES[options["imu_grade"]]
     baro = PressureSensor()
     offset_pa = float(streams["pressure"].uniform(-baro.max_offset_pa, baro.max_offset_pa))
@@ -252,6 +248,17 @@ def _effects_of(seed: int, water, options: dict) -> dict:
     if options["forward_scatter"] > 0:  # absent when off: render_view's own default, the frames as before
         effects["forward_scatter"] = options["forward_scatter"]
     return effects
+
+
+def exposed_water(drawn, daylight: float, scene: Seafloor, traj, rig: CameraRig, lamps: tuple = (),
+                  auto_exposure: bool = False):
+    """A drawn water as the dive's camera records it: the daylight on the seabed (``W``, and the veiling light it
+    makes) scaled by ``daylight``, then metered as the dive meters (``_metered_water``)."""
+    if daylight != 1.0:
+        from dataclasses import replace
+
+        drawn = replace(drawn, W=drawn.W * daylight, B_inf=drawn.B_inf * daylight)
+    return _metered_water(drawn, scene, traj, rig, lamps, frame_meter=auto_exposure)
 
 
 def _metered_water(water, scene: Seafloor, traj, rig: CameraRig, lamps: tuple = (), frame_meter: bool = False):
