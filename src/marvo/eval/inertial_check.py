@@ -50,7 +50,6 @@ def inertial_check(sequence_path, run_dir, window_s: float = 10.0, tilt_rows: in
     from marvo.eval.trajectory import load_trajectory
     from marvo.io.sequence import Sequence
     from marvo.io.rotations import poses_to_matrices
-    from marvo.io.tables import ns_to_seconds
     from marvo.io.units import STANDARD_GRAVITY_M_S2
     from marvo.odometry.factors import depth_residual
     from marvo.odometry.imu import preintegrate, preintegration_params
@@ -60,11 +59,8 @@ def inertial_check(sequence_path, run_dir, window_s: float = 10.0, tilt_rows: in
     if not (run / "keyframes.tum").is_file():
         raise MarvoError(f"{run / 'keyframes.tum'}: not found; pass the output folder of a `marvo run`")
     seq = Sequence.open(sequence_path)
-    if seq.groundtruth is None:
-        raise MarvoError(f"{sequence_path}: no ground truth (state_groundtruth_estimate0); this check needs it")
     t_kf, T_kf = load_trajectory(run / "keyframes.tum")
-    t_gt = ns_to_seconds(seq.groundtruth_t_ns)
-    gt = seq.groundtruth[np.abs(t_gt[None, :] - t_kf[:, None]).argmin(axis=1)]
+    gt = seq.groundtruth_at(t_kf)
     T_true = poses_to_matrices(gt[:, 1:4], gt[:, 4:8])  # body in world
     v_true, bg_true, ba_true = gt[:, 8:11], gt[:, 11:14], gt[:, 14:17]
     T_bs = seq.cam0.T_BS

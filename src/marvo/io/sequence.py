@@ -154,13 +154,17 @@ class Sequence:
         quat = wxyz_to_xyzw(matrix_to_quat_wxyz(T_WC[:, :3, :3]))
         return ns_to_seconds(self.groundtruth_t_ns), T_WC[:, :3, 3].copy(), quat
 
-    def groundtruth_camera_poses(self, times_s) -> np.ndarray:
-        """True camera poses T_WC (N, 4, 4) at the ground-truth samples nearest to ``times_s`` (seconds)."""
+    def groundtruth_at(self, times_s) -> np.ndarray:
+        """The ground-truth rows ``(N, 17)`` (EuRoC layout) nearest to ``times_s`` (seconds)."""
         if self.groundtruth is None:
             raise MarvoError(f"{self.root}: no ground truth (state_groundtruth_estimate0); this check needs it")
         t_gt = ns_to_seconds(self.groundtruth_t_ns)
         near = np.abs(t_gt[None, :] - np.asarray(times_s, float).reshape(-1)[:, None]).argmin(axis=1)
-        gt = self.groundtruth[near]
+        return self.groundtruth[near]
+
+    def groundtruth_camera_poses(self, times_s) -> np.ndarray:
+        """True camera poses T_WC (N, 4, 4) at the ground-truth samples nearest to ``times_s`` (seconds)."""
+        gt = self.groundtruth_at(times_s)
         return poses_to_matrices(gt[:, 1:4], gt[:, 4:8]) @ self.cam0.T_BS
 
     # lifetime ----------------------------------------------------------------------------------------

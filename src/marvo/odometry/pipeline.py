@@ -205,7 +205,8 @@ def write_outputs(out: Path, result, cfg: OdometryConfig) -> None:
     write_pose_graphs(out, build_pose_graph(result.kf_ids, result.kf_T, result.loops, cfg.pose_graph))
     # the frames' own integer times, written exactly (keyframe times are frame times)
     write_poses_tum(out / "trajectory.tum", result.frame_t, result.frame_T, result.frame_ns)
-    write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, result.frame_ns[np.asarray(result.kf_frames, int)])
+    kf_ns = result.frame_ns[np.asarray(result.kf_frames, int)]
+    write_poses_tum(out / "keyframes.tum", result.kf_t, result.kf_T, kf_ns)
     write_jsonl(out / "log.jsonl", result.log_rows)
     if result.kf_states is not None:
-        write_keyframe_states(out / "keyframe_states.csv", result.frame_ns[np.asarray(result.kf_frames, int)], result.kf_states)
+        write_keyframe_states(out / "keyframe_states.csv", kf_ns, result.kf_states)

@@ -335,8 +335,9 @@ def _write_dive_yaml(out: Path, seconds, seed, water, trajectory, resolution, ra
         drawn["auto_exposure"] = {"frames": EXPOSURE_CSV, "start_gain": float(exposures[0][1].set),
                                   "applied_gain_range": [float(applied.min()), float(applied.max())],
                                   "sensor_gain_max": float(max(e.sensor_gain for _, e in exposures))}
-    if recorder is not None and recorder.summary() is not None:
-        drawn["recording"] = recorder.summary()
+    recording = recorder.summary() if recorder is not None else None
+    if recording is not None:
+        drawn["recording"] = recording
     if drawn:
         record["effects"] = drawn
     atomic_write_text(out / "dive.yaml", yaml.safe_dump(record, sort_keys=False))
