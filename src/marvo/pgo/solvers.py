@@ -114,12 +114,28 @@ def _son_values(rotations) -> gtsam.Values:
     return v
 
 
-def _shonan_2d(graph: PoseGraph2D, threshold: float) -> gtsam.ShonanAveraging2:
+#: From a warm start each level of Shonan's staircase only has to reach the stationary point that the
+#: certificate is read at, and LM over the full poses follows: relative error tolerance and iterations of
+#: that level's LM (GTSAM's Ceres defaults otherwise). On M3500 + 0.3 rad the warm staircase took 4.2 s with
+#: the defaults and 3.0 s with these, to the same F after LM (10471.946) and minimum eigenvalue -1.3e-5
+#: (docs/pgo.md, "The default").
+WARM_LEVEL_LM = (1e-4, 20)
+
+
+def _shonan_parameters(cls, threshold: float, warm: bool):
+    lm = gtsam.LevenbergMarquardtParams.CeresDefaults()
+    if warm:
+        lm.setRelativeErrorTol(WARM_LEVEL_LM[0])
+        lm.setMaxIterations(WARM_LEVEL_LM[1])
+    params = cls(lm)
+    params.setOptimalityThreshold(threshold)
+    return params
+
+
+def _shonan_2d(graph: PoseGraph2D, threshold: float, warm: bool = False) -> gtsam.ShonanAveraging2:
     factors = [gtsam.BetweenFactorPose2(int(a), int(b), gtsam.Pose2(*m), gtsam.noiseModel.Gaussian.Information(info))
                for (a, b), m, info in zip(graph.edges, graph.measurements, graph.information)]
-    params = gtsam.ShonanAveragingParameters2(gtsam.LevenbergMarquardtParams.CeresDefaults())
-    params.setOptimalityThreshold(threshold)
-    return gtsam.ShonanAveraging2(factors, params)
+    return gtsam.ShonanAveraging2(factors, _shonan_parameters(gtsam.ShonanAveragingParameters2, threshold, warm))
 
 
 def certificate_scale(graph: PoseGraph2D | PoseGraph3D) -> float:
@@ -160,7 +176,7 @@ def _staircase(graph, make, initial_values, random: bool, min_p: int, max_p: int
     scale = certificate_scale(graph)
     thresholds = RANDOM_START_THRESHOLDS if random else (-WARM_SHONAN_TOLERANCE * scale,)
     for threshold in thresholds:
-        shonan = make(graph, threshold)
+        shonan = make(graph, threshold, not random)
         try:
             result, min_eig = shonan.run(shonan.initializeRandomly() if random else initial_values, min_p, max_p)
             return result, float(min_eig) / scale
@@ -347,16 +363,14 @@ def refine_rotations_3d(graph: PoseGraph3D, rotations: np.ndarray, max_iteration
     return _rotations_of(_optimize("lm", fg, _rot3_values(rotations), max_iterations), graph.num_poses)
 
 
-def _shonan_3d(graph: PoseGraph3D, threshold: float) -> gtsam.ShonanAveraging3:
+def _shonan_3d(graph: PoseGraph3D, threshold: float, warm: bool = False) -> gtsam.ShonanAveraging3:
     from marvo.pgo.sesync import sesync_weights
 
     kappa, _ = sesync_weights(graph)
     measurements = [gtsam.BinaryMeasurementRot3(int(a), int(b), pose3(m).rotation(),
                                                 gtsam.noiseModel.Isotropic.Precision(3, float(k)))
                     for (a, b), m, k in zip(graph.edges, graph.measurements, kappa)]
-    params = gtsam.ShonanAveragingParameters3(gtsam.LevenbergMarquardtParams.CeresDefaults())
-    params.setOptimalityThreshold(threshold)
-    return gtsam.ShonanAveraging3(measurements, params)
+    return gtsam.ShonanAveraging3(measurements, _shonan_parameters(gtsam.ShonanAveragingParameters3, threshold, warm))
 
 
 def rotation_certificate_3d(graph: PoseGraph3D, rotations: np.ndarray) -> float:
