@@ -134,6 +134,31 @@ def test_a_loop_whose_matches_hold_two_directions_is_refused():
     assert np.degrees(np.arccos(t @ t_true / np.linalg.norm(t) / np.linalg.norm(t_true))) < 1.0
 
 
+def test_a_loop_whose_inliers_lie_off_the_scene_distance_is_refused():
+    """A cross-leg revisit 2.2 m apart over a seabed 2.9 m below: matches that slid along the baseline fit the
+    epipolar geometry of a direction 10 deg off (camera j 0.38 m higher) as points 12 m away. With keyframe i's
+    scene distance given, those inliers triangulate at ~4x it and the loop is refused; without it the loop
+    stands, 9 deg off; the true matches stand either way, in the true direction."""
+    rng = np.random.default_rng(5)
+    Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(2.4, 0.0, np.pi).matrix()
+    T_ij = np.linalg.inv(Ti) @ Tj
+    T_slid = np.linalg.inv(Ti) @ _camera(2.4, 0.0, np.pi, z=-5.0 + 0.38).matrix()
+
+    def matches(T, depth, n=200):
+        X = np.c_[rng.uniform(-0.3, 0.3, (n, 2)) * depth, depth + rng.normal(0, 0.02 * depth, n)]
+        return _project(np.eye(4), X), _project(T, X) + rng.normal(0, 0.3, (n, 2))
+
+    img = np.zeros((H, W), np.uint8)
+    cfg = LoopConfig()
+    k0, k1 = matches(T_slid, 12.0)
+    off_deg = lambda t: np.degrees(np.arccos(t @ T_ij[:3, 3] / np.linalg.norm(t) / np.linalg.norm(T_ij[:3, 3])))  # noqa: E731
+    assert off_deg(verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0)[0][:3, 3]) > 7.0
+    assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9) is None
+    k0, k1 = matches(T_ij, 2.9)
+    got = verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9)
+    assert got is not None and off_deg(got[0][:3, 3]) < 1.0
+
+
 def test_odometry_edges_take_the_gyro_rotation_sigma_with_an_imu():
     truth, _ = _square_loop()
     cfg = PoseGraphConfig()

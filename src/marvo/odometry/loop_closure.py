@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from marvo.errors import MarvoError
 from marvo.geometry import angle_between_deg, estimate_relative_pose, rotation_angle_deg
-from marvo.geometry.two_view import rotation_about_axis, sampson_px, translation_given_rotation
+from marvo.geometry.two_view import rotation_about_axis, sampson_px, translation_given_rotation, unit_baseline_depths
 from marvo.odometry.lie import axis_information
 
 #: a homography with at least this fraction of the essential matrix's inliers means a planar scene
@@ -82,6 +82,14 @@ class LoopConfig:
     # (docs/odometry.md, "Loops over a long survey")
     ambiguous_share: float = 0.5
     ambiguous_apart_deg: float = 4.0  # ... and more than this far from the measured direction
+    # matches shifted along the baseline fit the epipolar geometry of a slightly wrong direction as points at
+    # another depth: the loop's inliers triangulated at the estimate's baseline must lie at keyframe i's own
+    # scene distance within this factor (widened by the drift allowed, ``drift_per_path``). On the bench's
+    # 60 s 7C survey (seed 3) the learned front end's correct cross-leg loops triangulated at 1.00-1.02 of
+    # it, its three loops whose matches were 150-170 px off the truth at 2.2-5.8, two of them accepted
+    # 9-10 deg off in direction: SE(3) ATE 0.070 -> 0.103 m (docs/odometry.md, "Loops whose matches slid along
+    # the baseline")
+    max_structure_ratio: float = 1.5
 
 
 @dataclass
@@ -244,10 +252,24 @@ def _rival_direction(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarra
     return u2 if angle_between_deg(u, u2) > cfg.ambiguous_apart_deg else None
 
 
+def _structure_ratio(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, length: float,
+                     distance_i: float) -> float | None:
+    """The loop's inliers' median z-depth in camera i, triangulated with ``R``, ``t`` at the baseline
+    ``length``, over keyframe i's scene distance ``distance_i``; None with too few points in front."""
+    inl = sampson_px(k0, k1, R, t, K) < 1.0
+    d0, _, ok = unit_baseline_depths(k0[inl], k1[inl], R, np.ravel(t), K)
+    if ok.sum() < 8:
+        return None
+    return float(np.median(d0[ok])) * length / distance_i
+
+
 def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
-                cfg: LoopConfig, lens=None, path_m: float = 0.0) -> tuple[np.ndarray, np.ndarray, int] | None:
+                cfg: LoopConfig, lens=None, path_m: float = 0.0,
+                distance_i: float | None = None) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate
-    (``path_m``: the estimate's path length between the two keyframes, whose drift the direction check allows).
+    (``path_m``: the estimate's path length between the two keyframes, whose drift the direction check allows;
+    ``distance_i``: keyframe i's median scene z-distance at the estimate's scale, ``scene_distances``, which
+    the loop's triangulated inliers must agree with; no such check without it).
 
     ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole. A matcher that is not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's
     next leg) upside down: image j is then matched turned by 180 deg and its keypoints turned back."""
@@ -303,6 +325,13 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
             log.debug("loop candidate refused: a second direction %.1f deg away is as well supported",
                       angle_between_deg(rival, u))
             return None
+        if distance_i is not None and distance_i > 0:
+            ratio = _structure_ratio(k0, k1, R, t, K, length, distance_i)
+            bound = cfg.max_structure_ratio * (1.0 + drift / length)
+            if ratio is None or not 1.0 / bound <= ratio <= bound:
+                log.debug("loop candidate refused: its inliers triangulate at %s x the scene distance",
+                          "n/a" if ratio is None else f"{ratio:.2f}")
+                return None
         t = u * length
     else:
         # too short a baseline for a direction: the loop says "same place", with the estimate's offset
@@ -350,7 +379,8 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
             except (MarvoError, OSError, ValueError):
                 continue
             found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg, lens=lens,
-                                path_m=float(flown[j] - flown[i]))
+                                path_m=float(flown[j] - flown[i]),
+                                distance_i=None if distances is None else float(distances[i]))
             if found is not None:
                 T_ij, info, n = found
                 loops.append(LoopClosure(i=i, j=j, T_ij=T_ij, information=info, inliers=n, appearance=score))
