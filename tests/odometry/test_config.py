@@ -37,6 +37,19 @@ def test_a_partial_file_overrides_only_what_it_names(tmp_path):
     assert cfg.smoother.prior_vel_sigma == default.smoother.prior_vel_sigma and cfg.pose_graph == default.pose_graph
 
 
+def test_numbers_in_exponent_form_are_numbers(tmp_path):
+    """YAML 1.1 (PyYAML) reads 1e-3 and 1.0e9 as strings; a float setting takes them as the numbers they are,
+    and a word is still refused."""
+    path = tmp_path / "rig.yaml"
+    path.write_text("learned:\n  min_ratio_sigma: 1e-3\nloops:\n  max_structure_ratio: 1.0e9\n")
+    assert yaml.safe_load(path.read_text())["learned"]["min_ratio_sigma"] == "1e-3"
+    cfg = read_config(path)
+    assert cfg.learned.min_ratio_sigma == 0.001 and cfg.loops.max_structure_ratio == 1e9
+    path.write_text("learned:\n  min_ratio_sigma: small\n")
+    with pytest.raises(MarvoError, match="min_ratio_sigma' is 'small'; write a number"):
+        read_config(path)
+
+
 @pytest.mark.parametrize("text, message", [
     ("frontend:\n  min_inlier: 30\n", r"rig.yaml: frontend: 'min_inlier' is not a setting of FrontendConfig"),
     ("smoother:\n  lag_s: long\n", r"rig.yaml: smoother: 'lag_s' is 'long'; write a number"),
@@ -44,6 +57,7 @@ def test_a_partial_file_overrides_only_what_it_names(tmp_path):
     ("frontend:\n  min_inliers: 2.5\n", "write an integer"),
     ("frontend:\n  min_inliers: 2\n", "min_inliers must be at least 5"),
     ("loops:\n  rotation: images\n", "loops.rotation is 'yaw', 'estimate' or 'measured'"),
+    ("loops:\n  max_structure_ratio: 0.5\n", "loops.max_structure_ratio must be at least 1"),
     ("learned:\n  min_ratio_sigma: 0\n", "learned.min_ratio_sigma must be positive"),
     ("frontend: [1, 2]\n", "expected a mapping"),
     ("frontend:\n  ransac_px: [1\n", "not valid YAML"),

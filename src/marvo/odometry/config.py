@@ -103,6 +103,12 @@ def _coerce(value, hint, where: str):
         if not isinstance(value, bool):
             raise MarvoError(f"{where} is {value!r}; write true or false")
         return value
+    if hint is float and isinstance(value, str):
+        # YAML 1.1 reads 1e-3 (no dot) and 1.0e9 (no sign) as strings
+        try:
+            value = float(value)
+        except ValueError:
+            pass
     if hint in (int, float):
         if isinstance(value, bool) or not isinstance(value, (int, float)) or (hint is int and value != int(value)):
             raise MarvoError(f"{where} is {value!r}; write {'an integer' if hint is int else 'a number'}")
@@ -166,6 +172,7 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.smoother.lag_s > 0, "smoother.lag_s must be positive"),
         (cfg.loops.radius_m >= 0 and cfg.loops.max_candidates >= 0, "loops.radius_m and max_candidates must be >= 0"),
         (cfg.loops.rotation in ("yaw", "estimate", "measured"), "loops.rotation is 'yaw', 'estimate' or 'measured'"),
+        (cfg.loops.max_structure_ratio >= 1.0, "loops.max_structure_ratio must be at least 1 (a factor either way)"),
         (cfg.learned.max_skipped_frames >= 0 and cfg.learned.max_matches > 0,
          "learned.max_skipped_frames must be >= 0 and max_matches positive"),
         (cfg.learned.encoding in ("pair", "anchored"), "learned.encoding is 'pair' or 'anchored'"),
