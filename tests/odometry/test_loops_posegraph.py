@@ -137,8 +137,8 @@ def test_a_loop_whose_matches_hold_two_directions_is_refused():
 def test_a_loop_whose_inliers_lie_off_the_scene_distance_is_refused():
     """A cross-leg revisit 2.2 m apart over a seabed 2.9 m below: matches that slid along the baseline fit the
     epipolar geometry of a direction 10 deg off (camera j 0.38 m higher) as points 12 m away. With keyframe i's
-    scene distance given, those inliers triangulate at ~4x it and the loop is refused; without it the loop
-    stands, 9 deg off; the true matches stand either way, in the true direction."""
+    scene distance given, those inliers triangulate at ~4x it and the loop is refused (unless the drift allowed
+    exceeds the offset); without it the loop stands, 10 deg off; the true matches stand, in the true direction."""
     rng = np.random.default_rng(5)
     Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(2.4, 0.0, np.pi).matrix()
     T_ij = np.linalg.inv(Ti) @ Tj
@@ -154,6 +154,8 @@ def test_a_loop_whose_inliers_lie_off_the_scene_distance_is_refused():
     off_deg = lambda t: np.degrees(np.arccos(t @ T_ij[:3, 3] / np.linalg.norm(t) / np.linalg.norm(T_ij[:3, 3])))  # noqa: E731
     assert off_deg(verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0)[0][:3, 3]) > 7.0
     assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9) is None
+    # where the drift allowed (3 % of 100 m) exceeds the estimate's offset, its length says nothing of the depths
+    assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=100.0, distance_i=2.9) is not None
     k0, k1 = matches(T_ij, 2.9)
     got = verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9)
     assert got is not None and off_deg(got[0][:3, 3]) < 1.0

@@ -84,7 +84,8 @@ class LoopConfig:
     ambiguous_apart_deg: float = 4.0  # ... and more than this far from the measured direction
     # matches shifted along the baseline fit the epipolar geometry of a slightly wrong direction as points at
     # another depth: the loop's inliers triangulated at the estimate's baseline must lie at keyframe i's own
-    # scene distance within this factor (widened by the drift allowed, ``drift_per_path``). On the bench's
+    # scene distance within this factor (widened by the drift allowed, ``drift_per_path``; not checked where
+    # that drift may exceed the estimate's offset, as the direction check is not). On the bench's
     # 60 s 7C survey (seed 3) the learned front end's correct cross-leg loops triangulated at 1.00-1.02 of
     # it, its three loops whose matches were 150-170 px off the truth at 2.2-5.8, two of them accepted
     # 9-10 deg off in direction: SE(3) ATE 0.070 -> 0.103 m (docs/odometry.md, "Loops whose matches slid along
@@ -325,7 +326,8 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
             log.debug("loop candidate refused: a second direction %.1f deg away is as well supported",
                       angle_between_deg(rival, u))
             return None
-        if distance_i is not None and distance_i > 0:
+        if distance_i is not None and distance_i > 0 and drift < length:
+            # (where the drift may exceed the offset, the estimate's length, and so the depths, may be anything)
             ratio = _structure_ratio(k0, k1, R, t, K, length, distance_i)
             bound = cfg.max_structure_ratio * (1.0 + drift / length)
             if ratio is None or not 1.0 / bound <= ratio <= bound:
