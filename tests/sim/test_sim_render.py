@@ -104,3 +104,33 @@ def test_rendering_works_in_forked_workers():
     with multiprocessing.get_context("fork").Pool(1) as pool:
         there = pool.map(_mean_depth_in_child, [(8, T)], chunksize=1)[0]
     assert there == pytest.approx(here, rel=1e-6)
+
+
+def test_a_forward_view_has_no_false_horizon_at_the_ray_cut(scene):
+    """A camera 2.5 m up looking 3 deg below the horizontal: rays that meet the seabed beyond the ray caster's
+    20 m cut still cross the water to it (``background_ranges``: the range to the seabed's level, >= 20 m),
+    rays above the horizontal see open water, and the far seabed's rays its mean radiance through the water.
+    So the image has no step at the cut, where the seabed's direct signal used to stop and its backscatter
+    jump to open water's (3C green: 63 % -> 100 % of B_inf; a step 7x the largest between seabed rows)."""
+    from marvo.sim.render import MAX_RANGE_M, OPEN_WATER_RANGE_M
+
+    T = _pose_over(scene, 10.0, 5.0, 2.5, tilt=np.radians(3.0))
+    geo = cast_view(scene, T, K, W, H)
+    missed = ~np.isfinite(geo["range"])
+    assert missed.any() and (~missed).any()
+    rays = np.stack(np.meshgrid(np.arange(W), np.arange(H)), -1).reshape(-1, 2)
+    d = (np.c_[(rays - K[:2, 2]) / np.diag(K)[:2], np.ones(len(rays))] @ T[:3, :3].T).reshape(H, W, 3)
+    down = missed & (d[..., 2] < 0)
+    assert down.any() and (missed & (d[..., 2] > 0)).any()
+    level = float(np.median(geo["window"].height))
+    expect = (level - T[2, 3]) / d[..., 2] * np.linalg.norm(d, axis=2)
+    np.testing.assert_allclose(geo["water_range"][down], np.clip(expect[down], MAX_RANGE_M, OPEN_WATER_RANGE_M), rtol=1e-4)
+    assert (geo["water_range"][missed & (d[..., 2] > 0)] == OPEN_WATER_RANGE_M).all()
+    # the image: along the middle column, from the last seabed row up, no step larger than the largest
+    # step between seabed rows below it
+    water = sample_water(np.random.default_rng(0), "3C")
+    clean = render_view(scene, T, K, W, H, water)["clean"][:, W // 2, 1]
+    hit_rows = np.flatnonzero(np.isfinite(geo["range"][:, W // 2]))
+    top = hit_rows.min()
+    steps_below = np.abs(np.diff(clean[top:top + 8]))
+    assert abs(clean[top - 1] - clean[top]) <= 2.0 * steps_below.max() + 1e-3

@@ -90,7 +90,8 @@ def cast_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, heig
     """Geometry of one view without water.
 
     Returns dict with ``depth (H, W)`` float32 z-depth (NaN = no hit), ``range (H, W)`` float32 (NaN = no
-    hit), ``hit (M,)`` flat indices of pixels that hit ground, ``hit_x, hit_y (M,)`` their ground points
+    hit), ``water_range (H, W)`` float32 the path the water terms see (``background_ranges``),
+    ``hit (M,)`` flat indices of pixels that hit ground, ``hit_x, hit_y (M,)`` their ground points
     in window coordinates, and ``window`` the ground window they index.
     """
     T_wc, K = _check_inputs(T_wc, K, width, height)
@@ -129,10 +130,31 @@ def cast_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, heig
     depth[hit] = t_hit
     rng_m = np.full(width * height, np.nan, np.float32)
     rng_m[hit] = t_hit * norm[hit]
-    return {"depth": depth.reshape(height, width), "range": rng_m.reshape(height, width), "hit": hit,
+    water_range = background_ranges(origin[2], _world_rays(R, xn, yn)[:, 2], norm, float(np.median(window.height)),
+                                    max_range)
+    water_range[hit] = rng_m[hit]
+    return {"depth": depth.reshape(height, width), "range": rng_m.reshape(height, width),
+            "water_range": water_range.reshape(height, width), "hit": hit,
             "hit_x": (origin[0] + t_hit * d[:, 0]).astype(np.float32),
             "hit_y": (origin[1] + t_hit * d[:, 1]).astype(np.float32),
             "hit_z": (origin[2] + t_hit * d[:, 2]).astype(np.float32), "window": window}
+
+
+def background_ranges(z0: float, ray_dz: np.ndarray, ray_norm: np.ndarray, seabed_z: float,
+                      max_range: float) -> np.ndarray:
+    """(N,) float32: the path through water of rays that hit nothing within ``max_range``: a ray that points
+    down to the seabed's level ``seabed_z`` (world z, from a camera at ``z0``; ``ray_dz`` the world z of the ray
+    per unit z-depth, ``ray_norm`` its length) still crosses the water to the seabed beyond the cut, at least
+    ``max_range``; others see open water (``OPEN_WATER_RANGE_M``). With open water everywhere past the cut a
+    forward view showed a false horizon there: the seabed's direct signal stopped and its backscatter jumped
+    (3C green: 1 - exp(-0.05 x 20) = 63 % of B_inf, then all of it). Those rays see the far seabed's mean
+    radiance (``far_seabed``) through the water to it."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (seabed_z - z0) / ray_dz
+    down = (ray_dz < 0) & (t > 0)
+    out = np.full(ray_dz.shape, OPEN_WATER_RANGE_M, np.float32)
+    out[down] = np.clip(t[down] * ray_norm[down], max_range, OPEN_WATER_RANGE_M)
+    return out
 
 
 def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
@@ -288,15 +310,17 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
         haze_c = volume_backscatter(lamps, rays_c, rng_c, water).reshape(h_c, w_c, 3)
         haze = cv2.resize(haze_c, (w_c * step, h_c * step), interpolation=cv2.INTER_LINEAR)[:height, :width]
     direct = (albedo * lamp_e).reshape(height, width, 3) * gain
-    radiance = (albedo * daylight[:, None]).reshape(height, width, 3)
+    radiance = albedo * daylight[:, None]
+    if hit.size:
+        radiance[far_seabed(geo)] = radiance[hit].mean(axis=0)  # daylight only: the lamps do not reach it
+    radiance = radiance.reshape(height, width, 3)
     effects: dict = {}
     view = through_water(geo, radiance, water, rng, lit={"direct": direct, "backscatter": haze * gain},
                          post=None if post is None else (lambda clean: post(clean, effects)), scatter=scatter,
                          sensor_gain=sensor_gain)
     W = np.ones(3, np.float32) if water is None else np.asarray(water.W, np.float32)
-    rng_m = view["range"]
     daylight_haze = 0.0 if water is None else np.asarray(water.B_inf, np.float32) * (
-        1.0 - np.exp(-np.asarray(water.beta_B, np.float32) * np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M)[..., None]))
+        1.0 - np.exp(-np.asarray(water.beta_B, np.float32) * geo["water_range"][..., None]))
     illumination = (daylight[:, None] * W + lamp_e * gain).reshape(height, width, 3)
     backscatter = (daylight_haze + haze * gain).astype(np.float32)
     if "snow_alpha" in effects:  # I = (1 - a) I_seabed + a S: the seabed's terms scale by 1 - a, S joins the haze
@@ -308,14 +332,24 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
     return view
 
 
+def far_seabed(geo: dict) -> np.ndarray:
+    """Flat indices of the pixels whose rays meet the seabed only beyond the ray caster's cut
+    (``background_ranges``): they see the far seabed, taken as the mean of the seabed in view."""
+    far = geo["water_range"].ravel() < OPEN_WATER_RANGE_M
+    far[geo["hit"]] = False
+    return np.flatnonzero(far)
+
+
 def shade_view(geo: dict, K: np.ndarray) -> np.ndarray:
-    """In-air linear radiance ``(H, W, 3)`` of a ``cast_view`` result (0 where no ground is hit)."""
+    """In-air linear radiance ``(H, W, 3)`` of a ``cast_view`` result (0 where no ground is hit; the mean of
+    the hits on the far seabed, ``far_seabed``)."""
     height, width = geo["depth"].shape
     hit = geo["hit"]
     radiance = np.zeros((width * height, 3), np.float32)
     if hit.size:
         footprint = float(np.median(geo["range"].ravel()[hit])) / float(np.asarray(K)[0, 0])
         radiance[hit] = shade(geo["window"], geo["hit_x"], geo["hit_y"], footprint)
+        radiance[far_seabed(geo)] = radiance[hit].mean(axis=0)
     return radiance.reshape(height, width, 3)
 
 
@@ -330,6 +364,8 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
 
     height, width = geo["depth"].shape
     rng_m = np.nan_to_num(geo["range"], nan=0.0)
+    water_r = geo.get("water_range")
+    water_r = np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M) if water_r is None else water_r
     if water is None:
         if lit is not None:
             radiance = radiance + lit["direct"] + lit["backscatter"]
@@ -337,12 +373,12 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
         beta = np.zeros((height, width, 3), np.float32)
         b_inf = np.zeros(3, np.float32)
     elif scatter is not None:
-        clean, beta = _scattered_formation(radiance, rng_m, water, lit, *scatter)
+        clean, beta = _scattered_formation(radiance, rng_m, water_r, water, lit, *scatter)
         b_inf = np.asarray(water.B_inf, np.float32).copy()
     else:
         from marvo.physics.water import render_underwater
 
-        seen = render_underwater(radiance, np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M), water, lit=lit)
+        seen = render_underwater(radiance, water_r, water, lit=lit)
         clean, beta, b_inf = seen["rgb"], seen["beta"], seen["B_inf"]
     if post is not None:
         clean = np.clip(post(clean), 0.0, 1.0)
@@ -355,13 +391,13 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
             "B_inf": np.asarray(b_inf, np.float32), "linear": radiance, "clean": clean}
 
 
-def _scattered_formation(radiance: np.ndarray, rng_m: np.ndarray, water, lit: dict | None, strength: float, fx: float,
-                         fy: float):
+def _scattered_formation(radiance: np.ndarray, rng_m: np.ndarray, water_r: np.ndarray, water, lit: dict | None,
+                         strength: float, fx: float, fy: float):
     """Eq. 1 (``physics.water.render_underwater``, with the lamps' terms) with the direct signal blurred by forward
     scattering (``sim.forward_scatter``) before the backscatter is added: ``(clean (H, W, 3), beta (H, W, 3))``."""
     from marvo.sim.forward_scatter import forward_scatter, scattering_depth
 
-    r = np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M).astype(np.float32)
+    r = np.asarray(water_r, np.float32)
     beta = water.beta_D(r)
     t = np.exp(-beta * r[..., None])
     direct = np.clip(np.asarray(radiance, np.float32), 0.0, 1.0) * np.asarray(water.W, np.float32)
