@@ -364,8 +364,7 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
 
     height, width = geo["depth"].shape
     rng_m = np.nan_to_num(geo["range"], nan=0.0)
-    water_r = geo.get("water_range")
-    water_r = np.where(rng_m > 0, rng_m, OPEN_WATER_RANGE_M) if water_r is None else water_r
+    water_r = geo["water_range"]
     if water is None:
         if lit is not None:
             radiance = radiance + lit["direct"] + lit["backscatter"]
