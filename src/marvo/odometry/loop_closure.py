@@ -241,11 +241,10 @@ def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_
     return best
 
 
-def _rival_direction(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray,
+def _rival_direction(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, inl: np.ndarray,
                      cfg: LoopConfig) -> np.ndarray | None:
     """The direction (camera i, as ``-R^T t``) that the matches outside the measured direction's inliers
-    support, if it has ``cfg.ambiguous_share`` of those inliers and lies ``cfg.ambiguous_apart_deg`` away."""
-    inl = sampson_px(k0, k1, R, t, K) < 1.0
+    ``inl`` support, if it has ``cfg.ambiguous_share`` of those inliers and lies ``cfg.ambiguous_apart_deg`` away."""
     t2, inl2 = translation_given_rotation(k0[~inl], k1[~inl], R, K, 1.0)
     if t2 is None or inl2.sum() < cfg.ambiguous_share * inl.sum():
         return None
@@ -253,11 +252,10 @@ def _rival_direction(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarra
     return u2 if angle_between_deg(u, u2) > cfg.ambiguous_apart_deg else None
 
 
-def _structure_ratio(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, length: float,
-                     distance_i: float) -> float | None:
-    """The loop's inliers' median z-depth in camera i, triangulated with ``R``, ``t`` at the baseline
+def _structure_ratio(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarray, K: np.ndarray, inl: np.ndarray,
+                     length: float, distance_i: float) -> float | None:
+    """The loop's inliers' (``inl``) median z-depth in camera i, triangulated with ``R``, ``t`` at the baseline
     ``length``, over keyframe i's scene distance ``distance_i``; None with too few points in front."""
-    inl = sampson_px(k0, k1, R, t, K) < 1.0
     d0, _, ok = unit_baseline_depths(k0[inl], k1[inl], R, np.ravel(t), K)
     if ok.sum() < 8:
         return None
@@ -321,14 +319,16 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
             allowed = 180.0 if drift >= length else allowed + float(np.degrees(np.arcsin(drift / length)))
         if angle_between_deg(u, T_est[:3, 3]) > allowed:
             return None
-        rival = _rival_direction(k0, k1, R, t, K, cfg)
+        # the measured direction's inliers, for the two checks that follow
+        inl = sampson_px(k0, k1, R, t, K) < 1.0
+        rival = _rival_direction(k0, k1, R, t, K, inl, cfg)
         if rival is not None and angle_between_deg(rival, T_est[:3, 3]) <= allowed:
             log.debug("loop candidate refused: a second direction %.1f deg away is as well supported",
                       angle_between_deg(rival, u))
             return None
         if distance_i is not None and distance_i > 0 and drift < length:
             # (where the drift may exceed the offset, the estimate's length, and so the depths, may be anything)
-            ratio = _structure_ratio(k0, k1, R, t, K, length, distance_i)
+            ratio = _structure_ratio(k0, k1, R, t, K, inl, length, distance_i)
             bound = cfg.max_structure_ratio * (1.0 + drift / length)
             if ratio is None or not 1.0 / bound <= ratio <= bound:
                 log.debug("loop candidate refused: its inliers triangulate at %s x the scene distance",

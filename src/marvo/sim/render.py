@@ -310,10 +310,7 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
         haze_c = volume_backscatter(lamps, rays_c, rng_c, water).reshape(h_c, w_c, 3)
         haze = cv2.resize(haze_c, (w_c * step, h_c * step), interpolation=cv2.INTER_LINEAR)[:height, :width]
     direct = (albedo * lamp_e).reshape(height, width, 3) * gain
-    radiance = albedo * daylight[:, None]
-    if hit.size:
-        radiance[far_seabed(geo)] = radiance[hit].mean(axis=0)  # daylight only: the lamps do not reach it
-    radiance = radiance.reshape(height, width, 3)
+    radiance = (albedo * daylight[:, None]).reshape(height, width, 3)  # the far seabed's: daylight only
     effects: dict = {}
     view = through_water(geo, radiance, water, rng, lit={"direct": direct, "backscatter": haze * gain},
                          post=None if post is None else (lambda clean: post(clean, effects)), scatter=scatter,
@@ -341,22 +338,20 @@ def far_seabed(geo: dict) -> np.ndarray:
 
 
 def shade_view(geo: dict, K: np.ndarray) -> np.ndarray:
-    """In-air linear radiance ``(H, W, 3)`` of a ``cast_view`` result (0 where no ground is hit; the mean of
-    the hits on the far seabed, ``far_seabed``)."""
+    """In-air linear radiance ``(H, W, 3)`` of a ``cast_view`` result (0 where no ground is hit)."""
     height, width = geo["depth"].shape
     hit = geo["hit"]
     radiance = np.zeros((width * height, 3), np.float32)
     if hit.size:
         footprint = float(np.median(geo["range"].ravel()[hit])) / float(np.asarray(K)[0, 0])
         radiance[hit] = shade(geo["window"], geo["hit_x"], geo["hit_y"], footprint)
-        radiance[far_seabed(geo)] = radiance[hit].mean(axis=0)
     return radiance.reshape(height, width, 3)
 
 
 def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Generator | None = None,
                   lit: dict | None = None, post=None, scatter: tuple | None = None, sensor_gain: float = 1.0) -> dict:
-    """The ``render_view`` outputs from geometry and in-air radiance: water model, noise, sRGB, fields;
-    ``lit``: the vehicle lights' terms (``physics.water.render_underwater``); ``post``: a function of the
+    """The ``render_view`` outputs from geometry and in-air radiance: water model, noise, sRGB, fields (the far
+    seabed's pixels, ``far_seabed``, take the mean radiance of the seabed in view); ``lit``: the vehicle lights' terms (``physics.water.render_underwater``); ``post``: a function of the
     recorded linear frame ``(H, W, 3)`` applied before the sensor noise (blur, snow); ``scatter``: ``(strength,
     fx, fy)`` of the forward-scattering blur of the direct signal (``sim.forward_scatter``), in water only;
     ``sensor_gain``: the analog gain the noise is drawn at (``physics.sensor.noise_at_gain``)."""
@@ -365,6 +360,11 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
     height, width = geo["depth"].shape
     rng_m = np.nan_to_num(geo["range"], nan=0.0)
     water_r = geo["water_range"]
+    far, hit = far_seabed(geo), geo["hit"]
+    if far.size and hit.size:
+        flat = np.array(radiance, np.float32).reshape(-1, 3)
+        flat[far] = flat[hit].mean(axis=0)
+        radiance = flat.reshape(height, width, 3)
     if water is None:
         if lit is not None:
             radiance = radiance + lit["direct"] + lit["backscatter"]
