@@ -2,6 +2,7 @@
 scale ratio between consecutive pairs, coverage, adaptive covariance."""
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from marvo.geometry.two_view import rotation_from_matches, sampson_px, translation_given_rotation, unit_baseline_depths
 from marvo.odometry.frontend import coverage, rotation_compensated_parallax, scale_log_ratio
@@ -65,6 +66,31 @@ def test_scale_ratio_from_two_pairs(scene):
     # noise-free points agree exactly, so the sigma is the floor asked for
     assert scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8)[1] == pytest.approx(0.01)
     assert scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8, 0.003)[1] == pytest.approx(0.003)
+
+
+def test_scale_ratio_from_pairs_that_share_no_point_takes_the_nearby_depth():
+    """Two pairs that matched different seabed points of keyframe j (none within the match radius, as in
+    turbid water): no ratio from shared points, the true one (2.5x) from the nearest points' depths within the
+    fallback radius, since a seabed's depth varies little between neighbours; none where even that is too
+    tight."""
+    g = np.linspace(-1.5, 1.5, 16)
+    first = np.array([(x, y) for x in g for y in g])
+    second = first + (g[1] - g[0]) / 2  # the points between the first pair's: about 4 px from each
+    plane = lambda xy: np.c_[xy, 4.0 + 0.1 * xy[:, 0] - 0.05 * xy[:, 1]]  # a gently sloping seabed in camera j
+    X_j1, X_j2 = plane(first), plane(second)
+    R1, t1 = so3_exp(np.array([0.01, 0.02, -0.01])), np.array([0.2, -0.05, 0.02])
+    R2, t2 = so3_exp(np.array([0.0, 0.01, -0.02])), 2.5 * np.array([0.25, 0.1, 0.0])
+    # pair (i, j): camera i sees X_j1 at R1^T (X_j1 - t1); pair (j, k): camera k sees X_j2 at R2 X_j2 + t2
+    ki = _project((X_j1 - t1) @ R1)
+    _, d_j_first, ok1 = unit_baseline_depths(ki, _project(X_j1), R1, t1 / np.linalg.norm(t1), K)
+    d_j_second, _, ok2 = unit_baseline_depths(_project(X_j2), _project(X_j2 @ R2.T + t2), R2, t2 / np.linalg.norm(t2), K)
+    pj1, pj2 = _project(X_j1)[ok1], _project(X_j2)[ok2]
+    assert cKDTree(pj1).query(pj2)[0].min() > 3.0
+    expected = np.log(np.linalg.norm(t2) / np.linalg.norm(t1))
+    assert scale_log_ratio(pj1, d_j_first[ok1], pj2, d_j_second[ok2], 1.0, 8) is None
+    got = scale_log_ratio(pj1, d_j_first[ok1], pj2, d_j_second[ok2], 1.0, 8, fallback_px=6.0)
+    assert got is not None and got[0] == pytest.approx(expected, abs=0.01)
+    assert scale_log_ratio(pj1, d_j_first[ok1], pj2, d_j_second[ok2], 1.0, 8, fallback_px=2.0) is None
 
 
 def test_coverage_and_adaptive_covariance():

@@ -179,6 +179,8 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.learned.anchor_reuse >= 0, "learned.anchor_reuse must be >= 0"),
         (cfg.frontend.min_ratio_sigma > 0 and cfg.learned.min_ratio_sigma > 0,
          "frontend.min_ratio_sigma and learned.min_ratio_sigma must be positive"),
+        (cfg.frontend.ratio_fallback_factor >= 1.0,
+         "frontend.ratio_fallback_factor must be at least 1 (1 turns the wider radius off)"),
         (cfg.depth.window_s > 0, "depth.window_s must be positive"),
         (0 < cfg.constraints.variance_scale_min <= cfg.constraints.variance_scale_max,
          "constraints.variance_scale_min must be positive and at most variance_scale_max"),

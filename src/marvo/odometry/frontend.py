@@ -40,6 +40,12 @@ class FrontendConfig:
     # so the same seabed point is never the same keypoint)
     ratio_match_px: float = 1.5
     min_ratio_points: int = 8  # points seen in both pairs needed for a scale ratio
+    # where fewer meet within ratio_match_px, each point takes the depth of the nearest point of the other pair
+    # within this many times that radius. In 9C water the learned pairs hold 20-40 inliers, so on the 60 s 9C
+    # survey only 33 of 178 keyframes had a ratio and none from 10 to 30 s: with no scale chain the
+    # accelerometer's forward bias, which the still start cannot tell from tilt, ran the speed off by 3x after
+    # the turns (docs/odometry.md, "Scale ratios from few matches"); 1 turns it off
+    ratio_fallback_factor: float = 3.0
     # the floor of a scale ratio's sigma (log units): the points' spread over their count underestimates it,
     # since one pair's geometry moves all its depths together (ORB's ratios on the 60 s 3C survey: right to 0.0075,
     # 83 % of their spreads under 0.003); learned matchers take learned.min_ratio_sigma
@@ -110,16 +116,23 @@ def rotation_compensated_parallax(p0: np.ndarray, p1: np.ndarray, R: np.ndarray,
 
 def scale_log_ratio(prev_points_j: np.ndarray, prev_depths_j: np.ndarray, points_j: np.ndarray,
                     depths_j: np.ndarray, match_px: float, min_points: int,
-                    min_sigma: float = FrontendConfig.min_ratio_sigma) -> tuple[float, float] | None:
+                    min_sigma: float = FrontendConfig.min_ratio_sigma,
+                    fallback_px: float | None = None) -> tuple[float, float] | None:
     """log(s_jk / s_ij) from keyframe-j points seen in pair (i, j) and in pair (j, k), with a sigma.
 
     With unit baselines a point at true depth Z in j has depth Z / s_ij in the first pair and Z / s_jk in
-    the second, so the ratio of the two depths is s_jk / s_ij. Median and MAD make it robust.
+    the second, so the ratio of the two depths is s_jk / s_ij. Median and MAD make it robust. Where fewer
+    than ``min_points`` points meet within ``match_px``, a point of the second pair is paired with the
+    nearest of the first within ``fallback_px`` (when given): the scene's depth near it rather than its own.
     """
     if len(prev_points_j) < min_points or len(points_j) < min_points:
         return None
-    dist, idx = cKDTree(prev_points_j).query(points_j, distance_upper_bound=match_px)
+    tree = cKDTree(prev_points_j)
+    dist, idx = tree.query(points_j, distance_upper_bound=match_px)
     hit = np.isfinite(dist)
+    if hit.sum() < min_points and fallback_px is not None and fallback_px > match_px:
+        dist, idx = tree.query(points_j, distance_upper_bound=fallback_px)
+        hit = np.isfinite(dist)
     if hit.sum() < min_points:
         return None
     logs = np.log(prev_depths_j[idx[hit]]) - np.log(depths_j[hit])

@@ -131,7 +131,8 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
         prev = kf.last_points
         if prev is not None and kf.last_constraint is not None and kf.last_constraint.kf_j == k_prev:
             ratio = scale_log_ratio(prev.points, prev.depths, track.kf_points[ok], d_prev[ok],
-                                    cfg.ratio_match_px, cfg.min_ratio_points, cfg.min_ratio_sigma)
+                                    cfg.ratio_match_px, cfg.min_ratio_points, cfg.min_ratio_sigma,
+                                    cfg.ratio_match_px * cfg.ratio_fallback_factor)
             if ratio is not None:
                 cons.log_ratio, cons.ratio_sigma = ratio
                 cons.previous_constraint = id(kf.last_constraint)
