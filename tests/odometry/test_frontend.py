@@ -1,12 +1,17 @@
 """Front-end geometry on exact synthetic correspondences: known-rotation translation, pure rotation,
 scale ratio between consecutive pairs, coverage, adaptive covariance."""
+from dataclasses import replace
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from marvo.odometry.estimator import frontend_config
 from marvo.geometry.two_view import rotation_from_matches, sampson_px, translation_given_rotation, unit_baseline_depths
-from marvo.odometry.frontend import coverage, rotation_compensated_parallax, scale_log_ratio
-from marvo.odometry.keyframes import adaptive_variance_scale
+from marvo.odometry.frontend import (FrameTrack, FrontendConfig, coverage, rotation_compensated_parallax,
+                                    scale_log_ratio)
+from marvo.odometry.keyframes import KeyframeLog, adaptive_variance_scale, make_constraint
 from marvo.odometry.lie import so3_exp
 
 K = np.array([[120.0, 0, 80], [0, 120.0, 60], [0, 0, 1.0]])
@@ -68,6 +73,40 @@ def test_scale_ratio_from_two_pairs(scene):
     assert scale_log_ratio(kj[ok1], d_j_first[ok1], kj[ok2], d_j_second[ok2], 1.0, 8, 0.003)[1] == pytest.approx(0.003)
 
 
+def _ratio_through_keyframes(scene, inlier_confidence, frontend_cfg):
+    """(log ratio, sigma) that ``make_constraint`` gives keyframe k after keyframe j, pairs (i, j) and (j, k) of
+    the scene (exact matches, the second baseline 2.5x the first), both tracks with ``inlier_confidence``."""
+    X_i, R, t = scene
+    X_j = X_i @ R.T + t
+    R2, t2 = so3_exp(np.array([0.0, 0.01, -0.02])), 2.5 * np.array([0.25, 0.1, 0.0])
+    ki, kj, kk = _project(X_i), _project(X_j), _project(X_j @ R2.T + t2)
+    kf = KeyframeLog()
+    for k, (a, b, R_, t_) in enumerate([(ki, kj, R, t), (kj, kk, R2, t2)], start=1):
+        track = FrameTrack(state="ok", R=R_, t=t_ / np.linalg.norm(t_), kf_points=a, frame_points=b, parallax_px=30.0,
+                           inlier_confidence=inlier_confidence, coverage=0.5, num_inliers=len(a))
+        cons = make_constraint(track, k - 1, k, kf, K, frontend_cfg)
+    assert cons.log_ratio == pytest.approx(np.log(np.linalg.norm(t2) / np.linalg.norm(t)), abs=1e-6)
+    return cons.log_ratio, cons.ratio_sigma, cons.variance_scale
+
+
+def test_a_learned_scale_ratio_between_weak_pairs_is_trusted_less(scene):
+    """For a learned matcher the floor of a ratio's sigma holds for pairs at the reference variance scale and
+    grows in proportion to the two pairs' mean variance scale above it (fewer, weaker matches); the ratio itself
+    does not change. Classical matchers keep their fixed floor."""
+    cfg = frontend_config(SimpleNamespace(name="marvo"))
+    assert cfg.ratio_sigma_reference_variance > 0
+    _, strong, var_strong = _ratio_through_keyframes(scene, 600.0, cfg)
+    assert var_strong <= cfg.ratio_sigma_reference_variance
+    assert strong == pytest.approx(cfg.min_ratio_sigma)
+    _, weak, var_weak = _ratio_through_keyframes(scene, 15.0, cfg)
+    assert var_weak == pytest.approx(adaptive_variance_scale(15.0, 0.5))
+    assert weak == pytest.approx(cfg.min_ratio_sigma * var_weak / cfg.ratio_sigma_reference_variance)
+    _, fixed, _ = _ratio_through_keyframes(scene, 15.0, replace(cfg, ratio_sigma_reference_variance=0.0))
+    assert fixed == pytest.approx(cfg.min_ratio_sigma)
+    _, classical, _ = _ratio_through_keyframes(scene, 15.0, frontend_config(SimpleNamespace(name="orb")))
+    assert classical == pytest.approx(FrontendConfig().min_ratio_sigma)
+
+
 def test_scale_ratio_from_pairs_that_share_no_point_takes_the_nearby_depth():
     """Two pairs that matched different seabed points of keyframe j (none within the match radius, as in
     turbid water): no ratio from shared points, the true one (2.5x) from the nearest points' depths within the
@@ -111,8 +150,6 @@ class _NoMatcher:
 def _fly(tracker, rate_px_s, seconds=10.0, frame_dt=0.1, still_s=0.0):
     """Offer frames at ``frame_dt`` to ``tracker``, each with parallax ``rate_px_s`` x the time since its keyframe
     (none during the first ``still_s``); returns (matched frame times, keyframe parallaxes in px)."""
-    from marvo.odometry.frontend import FrameTrack
-
     tracker.set_keyframe(None, 0.0, 0)
     matched, kf_parallax = [], []
     for i in range(1, int(round(seconds / frame_dt)) + 1):
@@ -189,7 +226,7 @@ def _project_with(Kc, X):
 
 
 def test_degraded_tracks_make_keyframes_and_block_skipping_only_when_configured():
-    from marvo.odometry.frontend import FrameTrack, FrontendConfig, KeyframeTracker
+    from marvo.odometry.frontend import KeyframeTracker
 
     degraded = FrameTrack(state="degraded", parallax_px=2.0, num_inliers=30)
     strict = KeyframeTracker(_NoMatcher(), K, 320, 240, FrontendConfig(max_skipped_frames=3, kf_when_degraded=True,

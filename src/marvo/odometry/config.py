@@ -52,6 +52,13 @@ class LearnedFrontendConfig:
     # ratios were right to 0.0026 (MAD against the truth) on the 60 s 3C survey, where ORB's were right to 0.0076,
     # so the classical floor of 0.01 left the IMU free to bend the speed (docs/odometry.md, "Scale ratios")
     min_ratio_sigma: float = 0.003
+    # ... held by pairs whose mean adaptive variance scale is at most this, and grown in proportion above it
+    # (frontend.ratio_sigma_reference_variance for classical matchers): a learned ratio's error grows with its
+    # pairs' variance scales (fewer, weaker matches), not with its points' spread. On five bench dives the
+    # ratios' median error was 0.0015 at variance scale 0.25 and 0.096 near 6, where the spread gave the 60 s
+    # 9C survey sigmas 2.4x too small (SE(3) ATE 6.14 -> 2.92 %; docs/odometry.md, "Scale ratios between weak
+    # pairs"); 0 keeps the floor fixed
+    ratio_sigma_reference_variance: float = 0.25
 
 
 @dataclass
@@ -179,6 +186,9 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.learned.anchor_reuse >= 0, "learned.anchor_reuse must be >= 0"),
         (cfg.frontend.min_ratio_sigma > 0 and cfg.learned.min_ratio_sigma > 0,
          "frontend.min_ratio_sigma and learned.min_ratio_sigma must be positive"),
+        (cfg.frontend.ratio_sigma_reference_variance >= 0.0 and cfg.learned.ratio_sigma_reference_variance >= 0.0,
+         "frontend.ratio_sigma_reference_variance and learned.ratio_sigma_reference_variance must be at least 0 "
+         "(0 keeps the ratio sigma's floor fixed)"),
         (cfg.frontend.ratio_fallback_factor >= 1.0,
          "frontend.ratio_fallback_factor must be at least 1 (1 turns the wider radius off)"),
         (cfg.depth.window_s > 0, "depth.window_s must be positive"),

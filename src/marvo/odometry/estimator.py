@@ -73,7 +73,8 @@ def frontend_config(matcher, cfg: OdometryConfig | None = None) -> FrontendConfi
     if getattr(matcher, "name", "") in LEARNED_MATCHERS:
         return replace(cfg.frontend, max_skipped_frames=cfg.learned.max_skipped_frames,
                        kf_when_degraded=cfg.learned.kf_when_degraded, skip_after_degraded=cfg.learned.skip_after_degraded,
-                       min_ratio_sigma=cfg.learned.min_ratio_sigma)
+                       min_ratio_sigma=cfg.learned.min_ratio_sigma,
+                       ratio_sigma_reference_variance=cfg.learned.ratio_sigma_reference_variance)
     return cfg.frontend
 
 

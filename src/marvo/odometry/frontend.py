@@ -50,6 +50,11 @@ class FrontendConfig:
     # since one pair's geometry moves all its depths together (ORB's ratios on the 60 s 3C survey: right to 0.0075,
     # 83 % of their spreads under 0.003); learned matchers take learned.min_ratio_sigma
     min_ratio_sigma: float = 0.01
+    # ... which holds where the two pairs' mean adaptive variance scale is at most this, and grows in
+    # proportion above it; 0 keeps the floor fixed, as classical matchers do (ORB's ratios on the 60 s 7C
+    # survey were right to 0.005 with the fixed 0.01, median |z| 0.45; scaled from 0.25 its SE(3) ATE went
+    # 0.12 -> 0.32 %); learned matchers take learned.ratio_sigma_reference_variance
+    ratio_sigma_reference_variance: float = 0.0
     # frames left unmatched in a row while the parallax predicted from the last keyframe interval says no
     # keyframe is due (the IMU carries the state; poses between keyframes are interpolated anyway); learned
     # matchers take learned.max_skipped_frames

@@ -130,8 +130,12 @@ def make_constraint(track: FrameTrack, k_prev: int, k: int, kf: KeyframeLog, K: 
         d_prev, d_new, ok = unit_baseline_depths(track.kf_points, track.frame_points, track.R, track.t, K)
         prev = kf.last_points
         if prev is not None and kf.last_constraint is not None and kf.last_constraint.kf_j == k_prev:
+            floor = cfg.min_ratio_sigma
+            if cfg.ratio_sigma_reference_variance > 0:
+                mean_var = 0.5 * (var + kf.last_constraint.variance_scale)
+                floor *= max(1.0, mean_var / cfg.ratio_sigma_reference_variance)
             ratio = scale_log_ratio(prev.points, prev.depths, track.kf_points[ok], d_prev[ok],
-                                    cfg.ratio_match_px, cfg.min_ratio_points, cfg.min_ratio_sigma,
+                                    cfg.ratio_match_px, cfg.min_ratio_points, floor,
                                     cfg.ratio_match_px * cfg.ratio_fallback_factor)
             if ratio is not None:
                 cons.log_ratio, cons.ratio_sigma = ratio
