@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from marvo.odometry.factors import (
+    body_velocity_factor,
+    body_velocity_residual,
     depth_factor,
     depth_residual,
     rotation_residual,
@@ -148,3 +150,37 @@ def test_stationary_factor_is_zero_for_pure_rotation_and_grows_with_translation(
     assert f.error(v) < 1e-12
     v.update(2, Tj.compose(gtsam.Pose3(gtsam.Rot3(), np.array([0.02, 0.0, 0.0]))))
     assert f.error(v) == pytest.approx(0.5 * (0.02 / 0.01) ** 2, rel=1e-6)
+
+
+def test_body_velocity_jacobians_match_numeric(rng):
+    for _ in range(5):
+        Ti, Tj = _random_pose(rng), _random_pose(rng)
+        vi, vj = rng.normal(size=3), rng.normal(size=3)
+        _, Hxi, Hvi, Hxj, Hvj = body_velocity_residual(Ti, vi, Tj, vj, jacobians=True)
+        np.testing.assert_allclose(Hxi, _numeric_pose_jacobian(lambda T: body_velocity_residual(T, vi, Tj, vj), Ti), atol=1e-6)
+        np.testing.assert_allclose(Hxj, _numeric_pose_jacobian(lambda T: body_velocity_residual(Ti, vi, T, vj), Tj), atol=1e-6)
+        eye = np.eye(3) * 1e-6
+        Nvi = np.stack([(body_velocity_residual(Ti, vi + d, Tj, vj) - body_velocity_residual(Ti, vi - d, Tj, vj)) / 2e-6
+                        for d in eye], axis=1)
+        Nvj = np.stack([(body_velocity_residual(Ti, vi, Tj, vj + d) - body_velocity_residual(Ti, vi, Tj, vj - d)) / 2e-6
+                        for d in eye], axis=1)
+        np.testing.assert_allclose(Hvi, Nvi, atol=1e-6)
+        np.testing.assert_allclose(Hvj, Nvj, atol=1e-6)
+
+
+def test_body_velocity_factor_lets_a_turn_turn_the_velocity_but_not_change_the_speed():
+    """A vehicle turning 90 deg at 0.5 m/s forward: zero residual when the velocity turns with the hull, the
+    full change when the world velocity stays (a drift sideways in the body) or the speed doubles."""
+    Ti = gtsam.Pose3()
+    Tj = gtsam.Pose3(gtsam.Rot3.Yaw(np.pi / 2), np.array([1.0, 1.0, 0.0]))
+    vi, v_turned = np.array([0.5, 0.0, 0.0]), np.array([0.0, 0.5, 0.0])
+    np.testing.assert_allclose(body_velocity_residual(Ti, vi, Tj, v_turned), 0.0, atol=1e-12)
+    np.testing.assert_allclose(body_velocity_residual(Ti, vi, Tj, vi), [-0.5, -0.5, 0.0], atol=1e-12)
+    np.testing.assert_allclose(body_velocity_residual(Ti, vi, Tj, 2 * v_turned), [0.5, 0.0, 0.0], atol=1e-12)
+    values = gtsam.Values()
+    values.insert(0, Ti)
+    values.insert(1, vi)
+    values.insert(2, Tj)
+    values.insert(3, 2 * v_turned)
+    f = body_velocity_factor(0, 1, 2, 3, gtsam.noiseModel.Isotropic.Sigma(3, 0.1))
+    assert f.error(values) == pytest.approx(0.5 * (0.5 / 0.1) ** 2)

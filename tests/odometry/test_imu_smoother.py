@@ -119,7 +119,9 @@ def _run_smoother(use_imu: bool, use_depth: bool, use_vision: bool, seconds=8.0,
                   with_ratio=False):
     imu = syn.imu_samples(0.0, 2.0 + seconds + 0.1)
     params = preintegration_params(NOISE) if use_imu else None
-    sm = KeyframeSmoother(syn.T_BS_DOWN, params, np.zeros(3), SmootherConfig(lag_s=3.0))
+    # the analytic path speeds up and slows down by up to 0.2 m/s^2 and swings its yaw by 17 deg: no vehicle
+    # model (with its default the errors grew from 0.5 mm to 165 mm, docs/odometry.md "A vehicle model")
+    sm = KeyframeSmoother(syn.T_BS_DOWN, params, np.zeros(3), SmootherConfig(lag_s=3.0, body_velocity_sigma=(0, 0, 0)))
     t0 = 2.0  # moving already: the analytic path rests before REST_S
     truth0 = syn.body_pose(t0)
     sm.initialise(0, KeyframeEstimate(t=t0, pose=truth0, velocity=syn.velocity(t0)),
@@ -249,3 +251,41 @@ def test_the_yaw_the_images_measure_lets_the_smoother_find_the_gyros_yaw_bias(ya
         assert float(sm.estimates[last].bias.gyroscope()[2]) == pytest.approx(bias_z, abs=2e-4)
     else:
         assert abs(_yaw_error_deg(sm, last)) > 1.0  # 2e-3 rad/s for 12 s: 1.4 deg
+
+
+def _constant_speed_leg(body_velocity_sigma, bias_x=0.02, speed=0.5, seconds=12.0, kf_dt=0.5):
+    """A vehicle cruising straight and level at constant speed, its accelerometer reading ``bias_x`` m/s^2
+    too much along the hull; vision gives rotation and direction only (no scale ratios), the pressure a
+    constant depth. Returns the final speed's error (m/s) and the estimated along-track bias."""
+    rate, z = 200.0, -5.0
+    t = np.arange(0.0, seconds + 0.1, 1.0 / rate)
+    imu = np.column_stack([t * 1e9, np.zeros((len(t), 3)), np.tile([bias_x, 0.0, syn.GRAVITY], (len(t), 1))])
+    pose = lambda ti: gtsam.Pose3(gtsam.Rot3(), np.array([speed * ti, 0.0, z]))  # noqa: E731
+    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
+    sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3),
+                          SmootherConfig(lag_s=3.0, body_velocity_sigma=body_velocity_sigma))
+    sm.initialise(0, KeyframeEstimate(t=0.0, pose=pose(0.0), velocity=np.array([speed, 0.0, 0.0])), z_meas=z,
+                  z_sigma=0.01, moving=True)
+    times = np.arange(kf_dt, seconds + 1e-9, kf_dt)
+    for k, tk in enumerate(times, start=1):
+        tp = times[k - 2] if k > 1 else 0.0
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, tp, tk)
+        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
+        u = np.asarray(rel.translation())
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(), u_ij=u / np.linalg.norm(u),
+                             sigma_rot=1e-3, sigma_dir=1e-2)
+        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+    last = sm.estimates[len(times)]
+    return abs(float(np.linalg.norm(last.velocity)) - speed), float(last.bias.accelerometer()[0])
+
+
+def test_vehicle_model_tells_an_along_track_bias_from_a_change_of_speed():
+    """On a straight constant-speed leg an along-track accelerometer bias and a steady acceleration read the
+    same to the IMU, and directions carry no scale: without the vehicle model the speed runs away with the
+    bias; with it (velocity in the body frame held steady) the bias is estimated and the speed kept."""
+    err_off, _ = _constant_speed_leg((0.0, 0.0, 0.0))
+    err_on, bias_on = _constant_speed_leg((0.05, 0.05, 0.05))
+    assert err_off > 0.1  # 0.24 m/s measured: the bias times the leg's 12 s, none of it taken as bias
+    assert err_on < 0.02
+    assert bias_on == pytest.approx(0.02, abs=0.005)

@@ -186,6 +186,8 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.learned.anchor_reuse >= 0, "learned.anchor_reuse must be >= 0"),
         (cfg.frontend.min_ratio_sigma > 0 and cfg.learned.min_ratio_sigma > 0,
          "frontend.min_ratio_sigma and learned.min_ratio_sigma must be positive"),
+        (all(v > 0 for v in cfg.smoother.body_velocity_sigma) or not any(cfg.smoother.body_velocity_sigma),
+         "smoother.body_velocity_sigma must be three positive numbers, or zeros for no vehicle model"),
         (cfg.frontend.ratio_sigma_reference_variance >= 0.0 and cfg.learned.ratio_sigma_reference_variance >= 0.0,
          "frontend.ratio_sigma_reference_variance and learned.ratio_sigma_reference_variance must be at least 0 "
          "(0 keeps the ratio sigma's floor fixed)"),

@@ -11,6 +11,8 @@
   and -t give different errors.
 - ``rotation_factor``: the same without the direction part, for pairs with too little parallax.
 - ``depth_factor``: 1-D factor on the world z of the pressure sensor (world z up, 0 at the surface).
+- ``body_velocity_factor``: the change of the velocity in the body frame between two keyframes (a vehicle
+  model: surge, sway and heave change slowly).
 - ``scale_ratio_factor``: ties the log-baselines of consecutive visual factors, from points
   triangulated in both pairs (monocular scale propagation).
 
@@ -159,6 +161,38 @@ def depth_factor(key: int, z_meas: float, t_b_sensor: np.ndarray, noise: gtsam.n
         return r
 
     return gtsam.CustomFactor(noise, [key], error)
+
+
+def body_velocity_residual(T_wbi: gtsam.Pose3, v_i: np.ndarray, T_wbj: gtsam.Pose3, v_j: np.ndarray,
+                           jacobians: bool = False):
+    """The change of the velocity seen in the body frame, ``R_j^T v_j - R_i^T v_i`` (m/s), and with
+    ``jacobians`` its Jacobians (3,6), (3,3), (3,6), (3,3) w.r.t. X_i, V_i, X_j, V_j."""
+    Ri, Rj = T_wbi.rotation().matrix(), T_wbj.rotation().matrix()
+    bi, bj = Ri.T @ np.asarray(v_i, float), Rj.T @ np.asarray(v_j, float)
+    r = bj - bi
+    if not jacobians:
+        return r
+    # (R Exp(w))^T v = Exp(-w) R^T v ~ R^T v + [R^T v]x w
+    H_xi, H_xj = np.zeros((3, 6)), np.zeros((3, 6))
+    H_xi[:, :3] = -skew(bi)
+    H_xj[:, :3] = skew(bj)
+    return r, H_xi, -Ri.T, H_xj, Rj.T
+
+
+def body_velocity_factor(key_xi: int, key_vi: int, key_xj: int, key_vj: int,
+                         noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    """A vehicle that flies like an AUV keeps its velocity in its own frame: surge changes slowly, sway and
+    heave stay small, and a turn turns the velocity with the hull (model-aided inertial navigation)."""
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H):
+        k = this.keys()
+        Ti, vi, Tj, vj = values.atPose3(k[0]), values.atVector(k[1]), values.atPose3(k[2]), values.atVector(k[3])
+        if H is None:
+            return body_velocity_residual(Ti, vi, Tj, vj)
+        r, H[0], H[1], H[2], H[3] = body_velocity_residual(Ti, vi, Tj, vj, jacobians=True)
+        return r
+
+    return gtsam.CustomFactor(noise, [key_xi, key_vi, key_xj, key_vj], error)
 
 
 def scale_ratio_factor(key_a: int, key_b: int, log_ratio: float, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
-from marvo.odometry.factors import (depth_factor, huber, rotation_factor, scale_ratio_factor, stationary_factor,
-                                    visual_factor)
+from marvo.odometry.factors import (body_velocity_factor, depth_factor, huber, rotation_factor, scale_ratio_factor,
+                                    stationary_factor, visual_factor)
 from marvo.odometry.lie import axis_information
 
 log = logging.getLogger(__name__)
@@ -99,6 +99,14 @@ class SmootherConfig:
     min_baseline_m: float = 0.02  # floor of a visual factor's initial log-baseline (m), and of a usable no-IMU speed
     stationary_sigma_m: float = 0.01  # under 0.5 px of parallax at f ~ 500 px, scenes within 10 m moved < 1 cm
     stationary_velocity_sigma: float = 0.002  # m/s: a keyframe pair the images call still is at rest (a zero-velocity update, Huber-robust); the position factor alone let the 60 s 7C transect's estimate creep at 7 mm/s while at rest, so its accelerometer bias went unfitted. Under 0.5 px of parallax a scene 10 m away may still have moved 2 cm: a forward camera drifting slowly may want it looser; 0 turns it off
+    # m/s per sqrt(s), along the IMU's x, y, z: how fast the velocity in the vehicle's own frame may wander
+    # between keyframes (a vehicle model for underwater vehicles, Huber-robust). On a constant-speed leg the
+    # accelerometer's along-track bias and a change of speed look alike to the IMU; this tells them apart.
+    # With the learned front end, 60 s 9C transects 92.6 -> 3.0 % and 294 -> 14.5 % SE(3) ATE, the 9C survey
+    # seed 6 2.92 -> 1.27 %, 7C/3C dives within 0.06 points; orb's 3C transect 0.27 -> 0.44 % (docs/odometry.md,
+    # "A vehicle model"). It assumes slow speed changes: zeros switch it off for a hand-held, aerial or
+    # hand-piloted rig
+    body_velocity_sigma: tuple[float, float, float] = (0.05, 0.05, 0.05)
     huber_k: float = 1.345  # Huber kernel width of the visual and depth factors (in sigmas)
     relinearize_threshold: float = 0.01  # ISAM2's relinearisation threshold
     relinearize_skip: int = 1  # every update: skipping (5) cut p50 11 -> 4 ms but broke monocular convergence
@@ -198,6 +206,10 @@ class KeyframeSmoother:
             nav = pim.predict(gtsam.NavState(prev.pose, prev.velocity), prev.bias)
             guess = nav.pose() if pose_guess is None else pose_guess
             graph.add(gtsam.CombinedImuFactor(X(kp), V(kp), X(k), V(k), B(kp), B(k), pim))
+            if any(self.cfg.body_velocity_sigma):
+                sig = np.asarray(self.cfg.body_velocity_sigma, float) * np.sqrt(dt)
+                graph.add(body_velocity_factor(X(kp), V(kp), X(k), V(k),
+                                               huber(gtsam.noiseModel.Diagonal.Sigmas(sig), self.cfg.huber_k)))
             values.insert(V(k), nav.velocity())
             values.insert(B(k), prev.bias)
             stamps[V(k)] = t
