@@ -159,6 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-imu", action="store_true", help="leave the IMU out (vision and pressure only)")
     s.add_argument("--no-pressure", action="store_true", help="leave the pressure-depth prior out")
     s.add_argument("--no-pgo", action="store_true", help="no loop closures and no pose-graph optimisation")
+    s.add_argument("--no-vision", action="store_true",
+                   help="match no frames: IMU, pressure and the vehicle model only (the baseline vision is measured against)")
     s.add_argument("--viz", action="store_true", help="also draw the trajectory and matches to PNG")
     s.add_argument("--calibration", action="append", metavar="FILE",
                    help="camera or IMU calibration replacing the sequence's own: a Kalibr camchain or imu YAML, "

@@ -173,3 +173,35 @@ def test_without_pyav_the_video_dive_is_left_out_and_the_others_keep_their_seeds
     results = bench_vo.run_bench(quick=False)
     assert ran == [0, 2]  # the loop keeps seed 2
     assert [r["dive"] for r in results] == ["survey 3C 1s seed 0 32x24", "loop 3C 1s seed 2 32x24"]
+
+
+def test_what_the_images_add_is_read_against_the_no_vision_row():
+    from marvo.eval.bench_vo import NO_VISION
+
+    res = _results()
+    res[1]["rows"].append(_row(NO_VISION, ate_se3_m=1.2, tracked=0.0))
+    res[1]["seabed_transmission"] = [6.5e-4, 9.2e-4, 1.2e-6]
+    text = "\n".join(target_lines(res))
+    # 1.2 m of 40 m without vision, orb 20 m = 50 %, marvo 1.0 m = 2.5 %; the 7C dive has no such row
+    assert ("What the images add (SE(3) ATE % with and without vision): survey 9C 60s seed 6 640x480: no vision "
+            "3.00 %, orb 50.00 %, marvo 2.50 %, seabed transmission G 9.2e-04.") in text
+    assert "survey 7C 60s seed 3 320x240: no vision" not in text
+
+
+def test_seabed_transmission_is_the_median_of_the_stored_fields(tmp_path):
+    """Against exp(-beta range) computed here: two frames, a sky pixel (range 0) that must not count."""
+    import numpy as np
+
+    from marvo.eval.bench_vo import seabed_transmission
+
+    d = tmp_path / "mav0" / "water0" / "data"
+    d.mkdir(parents=True)
+    rng = np.array([[2.0, 3.0], [4.0, 0.0]], np.float32)
+    for n, b in enumerate((0.5, 1.0)):
+        np.savez(d / f"{n}.npz", range=rng, beta=np.full((2, 2, 3), b, np.float32) * [1.0, 2.0, 3.0],
+                 B_inf=np.zeros(3, np.float32))
+    got = seabed_transmission(tmp_path, every=1)
+    # per frame the median over the 3 seabed pixels is the one at 3 m; then the median of the two frames
+    want = [np.median([np.exp(-0.5 * c * 3.0), np.exp(-1.0 * c * 3.0)]) for c in (1.0, 2.0, 3.0)]
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    assert seabed_transmission(tmp_path / "nowhere") is None

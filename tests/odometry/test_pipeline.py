@@ -329,3 +329,23 @@ def test_the_learned_front_end_encodes_as_configured_and_the_loop_search_as_a_pa
     assert m.with_joint_encoding().encoding == "pair" and m.encoding == other
     with pytest.raises(MarvoError, match="learned.encoding"):
         validate_config(OdometryConfig(learned=LearnedFrontendConfig(encoding="separate")))
+
+
+def test_no_vision_matches_no_frame_and_the_images_then_add_what_they_measure(tmp_path, clean_run, capsys):
+    """``--no-vision``: IMU, pressure and the vehicle model carry every frame; on the textured test dive the
+    images must then be worth something (the run with them is better), and without the IMU too nothing is
+    left to measure the motion: refused in one line."""
+    seq, out, _ = clean_run
+    assert main(["run", str(seq), "--out", str(tmp_path / "blind"), "--no-vision"]) == 0
+    summary = json.loads((tmp_path / "blind" / "summary.json").read_text())
+    assert summary["matched_frames"] == 0 and summary["loops"] == 0
+    assert summary["tracking"]["lost"] == summary["frames"] - 1  # the first frame starts the world
+    t, xyz, _ = read_tum(tmp_path / "blind" / "trajectory.tum")
+    assert len(t) == 70 and np.all(np.isfinite(xyz))
+    blind = json.loads((tmp_path / "blind" / "metrics.json").read_text())["ate_se3_m"]
+    seen = json.loads((out / "metrics.json").read_text())["ate_se3_m"]
+    assert seen < 0.5 * blind  # measured 0.021 m against 0.157 m over the 2.2 m path
+    capsys.readouterr()
+    assert main(["run", str(seq), "--out", str(tmp_path / "none"), "--no-vision", "--no-imu"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "vision: false needs the IMU" in err

@@ -4,7 +4,7 @@ from __future__ import annotations
 import logging
 
 
-def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, viz=False,
+def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no_pgo=False, no_vision=False, viz=False,
                 calibration=(), time_offset=None, config=None, weights=None) -> int:
     """CLI handler of ``marvo run``: ``--config`` settings, with the flags given on the command line over them."""
     from dataclasses import replace
@@ -20,6 +20,7 @@ def run_command(sequence, out, matcher=None, no_imu=False, no_pressure=False, no
         cfg = replace(cfg, learned=replace(cfg.learned, weights=str(weights)))
     summary = run_with_report(sequence, out, matcher=matcher, use_imu=False if no_imu else None,
                               use_pressure=False if no_pressure else None, use_pgo=False if no_pgo else None,
+                              use_vision=False if no_vision else None,
                               viz=viz, calibration=calibration or (), time_offset_s=time_offset, config=cfg)
     msg = (f"{summary['frames']} frames, {summary['keyframes']} keyframes, {summary['loops']} loops, "
            f"real-time factor {summary['real_time_factor']:.2f}, back end p95 {summary['backend_ms_p95']:.1f} ms")

@@ -50,6 +50,8 @@ QUICK_DIVES = [("survey", "7C", 20.0, (320, 240)), ("survey", "9C", 20.0, (320, 
 RATE_HZ = 10.0
 #: every MARVO row runs one of these front ends and is named after it
 FRONT_ENDS = ("orb", "marvo")
+#: the row without vision (IMU, pressure and the vehicle model): what each front end adds is measured against it
+NO_VISION = "MARVO no vision (IMU, pressure, vehicle model)"
 
 
 def _synth(out: Path, seconds: float, seed: int, water: str, trajectory: str, resolution=(320, 240),
@@ -73,7 +75,8 @@ def _marvo_variants(quick: bool):
     runs = [(f"MARVO ({m})", {"matcher": m}) for m in FRONT_ENDS]
     if not quick:
         runs += [(f"MARVO ({DEFAULT_MATCHER}) no IMU", {"matcher": DEFAULT_MATCHER, "use_imu": False}),
-                 (f"MARVO ({DEFAULT_MATCHER}) no pressure", {"matcher": DEFAULT_MATCHER, "use_pressure": False})]
+                 (f"MARVO ({DEFAULT_MATCHER}) no pressure", {"matcher": DEFAULT_MATCHER, "use_pressure": False}),
+                 (NO_VISION, {"use_vision": False})]
     return runs
 
 
@@ -120,6 +123,23 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
                      "drift_pct": m["drift_pct"], "path_m": m["path_length_m"], "vertical_rmse_m": None,
                      "rtf": info["real_time_factor"], "backend_p95_ms": None, "matcher": "orb"})
     return rows
+
+
+def seabed_transmission(seq: Path, every: int = 30) -> list[float] | None:
+    """The share of the seabed's light that reaches the camera, per channel (R, G, B): the median over the seabed
+    pixels of ``exp(-beta_D range)`` from the dive's stored ``water0`` fields, over every ``every``-th frame (then
+    the median over frames); None for a dive without them. Around 1e-3 the seabed's texture is a fraction of a
+    grey level of an 8-bit frame (an albedo contrast of 0.2 x an exposed W of about 5 x 1e-3 = 0.25 levels),
+    whatever matches it."""
+    files = sorted((Path(seq) / "mav0" / "water0" / "data").glob("*.npz"))[::every]
+    per_frame = []
+    for f in files:
+        with np.load(f) as fields:
+            rng, beta = fields["range"], fields["beta"]
+        hit = rng > 0
+        if hit.any():
+            per_frame.append(np.median(np.exp(-beta[hit].astype(float) * rng[hit, None]), axis=0))
+    return [float(v) for v in np.median(per_frame, axis=0)] if per_frame else None
 
 
 def _loop_scores(seq: Path, out: Path) -> dict:
@@ -257,6 +277,16 @@ def target_lines(results: list[dict]) -> list[str]:
         if rtf:
             out.append(f"- {learned} real-time factor {min(rtf):.2f}-{max(rtf):.2f} (target >= 1) and matcher cost "
                        f"{min(mms):.0f}-{max(mms):.0f} ms per frame (target <= 100 ms).")
+    blind = [(d, row(d, NO_VISION)) for d in results]
+    blind = [(d, b) for d, b in blind if b is not None and b.get("ate_se3_m") is not None]
+    if blind:
+        cells = []
+        for d, b in blind:
+            seen = ", ".join(f"{m} {_fmt(_pct(r), '.2f')} %" for m in FRONT_ENDS for r in [row(d, f"MARVO ({m})")] if r)
+            tr = d.get("seabed_transmission")
+            cells.append(f"{d['dive']}: no vision {_fmt(_pct(b), '.2f')} %, {seen}"
+                         + (f", seabed transmission G {tr[1]:.1e}" if tr else ""))
+        out.append("- What the images add (SE(3) ATE % with and without vision): " + "; ".join(cells) + ".")
     for method in [f"MARVO ({m})" for m in FRONT_ENDS]:
         scored = [(d["dive"], r) for d in results for r in [row(d, method)] if r and r.get("true_revisits") is not None]
         if scored:
@@ -330,7 +360,8 @@ def run_bench(quick: bool = False, progress_json: str | Path | None = None, resu
             traj, water, seconds, size, quality, options = _dive_spec(dive)
             print(f"marvo bench vo: dive {n + 1}/{len(dives)}: {name}")
             seq = _synth(tmp / f"dive{n}", seconds, n, water, traj, size, quality, options)
-            results.append({"dive": name, "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary, quick)})
+            results.append({"dive": name, "seabed_transmission": seabed_transmission(seq),
+                            "rows": run_dive_methods(seq, tmp / f"runs{n}", vocabulary, quick)})
             # in the bench's dive order, whatever was resumed
             results.sort(key=lambda r: names.index(r["dive"]))
             if progress_json:

@@ -69,6 +69,7 @@ class OdometryConfig:
     imu: bool = True  # fuse the IMU when the sequence has one
     pressure: bool = True  # fuse the pressure depth when the sequence has it
     pgo: bool = True  # loop closures and pose-graph optimisation at the end
+    vision: bool = True  # match the frames; false: IMU, pressure and the vehicle model only (what the images add is measured against it)
     frontend: FrontendConfig = field(default_factory=FrontendConfig)
     learned: LearnedFrontendConfig = field(default_factory=LearnedFrontendConfig)
     constraints: ConstraintConfig = field(default_factory=ConstraintConfig)
@@ -186,6 +187,7 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.learned.anchor_reuse >= 0, "learned.anchor_reuse must be >= 0"),
         (cfg.frontend.min_ratio_sigma > 0 and cfg.learned.min_ratio_sigma > 0,
          "frontend.min_ratio_sigma and learned.min_ratio_sigma must be positive"),
+        (cfg.vision or cfg.imu, "vision: false needs the IMU (imu: true): without both nothing measures the motion"),
         (all(v > 0 for v in cfg.smoother.body_velocity_sigma) or not any(cfg.smoother.body_velocity_sigma),
          "smoother.body_velocity_sigma must be three positive numbers, or zeros for no vehicle model"),
         (cfg.frontend.ratio_sigma_reference_variance >= 0.0 and cfg.learned.ratio_sigma_reference_variance >= 0.0,

@@ -312,7 +312,10 @@ class Odometry:
             self.frame_state[i] = "ok"
             return True
         track = self._track(i, t, img)
-        if tracker.keyframe_due(track, t) or (last and img is not None) or (last and t > self.kf.times[-1]):
+        # without vision a keyframe only bounds the preintegration: one every kf_max_interval_s
+        due = (tracker.keyframe_due(track, t) if self.cfg.vision
+               else t - self.kf.times[-1] >= self.cfg.frontend.kf_max_interval_s - 1e-6)
+        if due or (last and img is not None) or (last and t > self.kf.times[-1]):
             self._add_keyframe(i, t, img, track)
             return True
         self._unkeyed = (i, t, img, track)
@@ -333,6 +336,8 @@ class Odometry:
         if kf_est is not None:  # the world's up in the keyframe's camera, from the smoother's attitude
             up_kf = (kf_est.pose.rotation().matrix() @ self.R_bs)[2]
         t_track = time.perf_counter()
+        if not self.cfg.vision:  # no matching: every frame is lost by choice, and says so once (below)
+            img = None
         track = self.tracker.track(img, R_prior, up_kf) if img is not None else FrameTrack(state=LOST)
         self.matched += img is not None
         self.cost_s["match"] += track.match_ms * 1e-3
@@ -342,7 +347,9 @@ class Odometry:
             self.frame_state[j] = track.state
         self.skipped.clear()
         self.last_state = track.state
-        if track.state == LOST and not self.lost_run:
+        if track.state == LOST and not self.lost_run and not self.cfg.vision:
+            log.info("vision: false: no frame is matched, IMU and pressure carry the state")
+        elif track.state == LOST and not self.lost_run:
             self.faults.warn("tracking_lost", "visual tracking lost at t=%.2f s (frame %d): IMU and pressure carry the state", t, i)
         elif track.state != LOST and self.lost_run:
             log.info("visual tracking re-initialised at t=%.2f s (frame %d)", t, i)
@@ -372,7 +379,8 @@ class Odometry:
         self.cost_s["backend"] += backend_ms * 1e-3
         kf.add(k, i, t, track, cons, smoother, backend_ms=backend_ms)
         if img is not None:
-            tracker.set_keyframe(img, t, k, last_track=track)
+            if self.cfg.vision:
+                tracker.set_keyframe(img, t, k, last_track=track)
             if self.gyro is not None:
                 self.gyro.reset(t, smoother.estimates[k].bias.gyroscope())
         self._keep_keyframe(k, i, img)
@@ -476,7 +484,7 @@ class Odometry:
         kf_T_cam = np.array([(smoother.estimates[j].pose.compose(gtsam.Pose3(self.T_bs))).matrix() for j in kf.ids])
         kf_t = np.array(kf.times)
         loops, pgo_info = [], {"method": None}
-        if self.cfg.pgo and len(kf.ids) > 2:
+        if self.cfg.pgo and self.cfg.vision and len(kf.ids) > 2:
             loops = detect_loops(_KeyframeImages(self), kf, kf_T_cam, self.thumbs, self.matcher, self.K,
                                  cfg=self.cfg.loops, prepare=lambda image: image, lens=self.lens)
             if loops:

@@ -28,14 +28,14 @@ from marvo.odometry.sensors import camera_calibration, depth_sensor, imu_gaps, i
 log = logging.getLogger("marvo.odometry")
 
 def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = None, use_pressure: bool | None = None,
-                 use_pgo: bool | None = None, viz: bool = False, progress: bool = True, calibration=(),
+                 use_pgo: bool | None = None, use_vision: bool | None = None, viz: bool = False, progress: bool = True, calibration=(),
                  time_offset_s: float | None = None, config: OdometryConfig | None = None, report=None) -> dict:
     """Run the odometry on ``sequence_path`` and write the run folder ``out_dir``.
 
     ``report(out, seq, frame_t, frame_T, viz) -> dict`` (``eval.report.run_report``: metrics against ground
     truth, plots) adds to the summary; the odometry itself writes no evaluation. ``config`` holds every
-    tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure`` and ``use_pgo``
-    override its ``matcher``, ``imu``, ``pressure`` and ``pgo`` when given.
+    tunable (default ``OdometryConfig()``); ``matcher``, ``use_imu``, ``use_pressure``, ``use_pgo`` and
+    ``use_vision`` override its ``matcher``, ``imu``, ``pressure``, ``pgo`` and ``vision`` when given.
 
     ``calibration``: files that replace the sequence's own camera or IMU calibration (Kalibr camchain or
     imu YAML, or EuRoC sensor.yaml; ``read_calibration``). ``time_offset_s`` replaces the camera's
@@ -48,8 +48,8 @@ def run_sequence(sequence_path, out_dir, matcher=None, use_imu: bool | None = No
     """
     # weights that do not load, or an output folder that cannot be written, stop the run before any frame
     cfg = config or OdometryConfig()
-    overrides = {k: v for k, v in (("matcher", matcher), ("imu", use_imu), ("pressure", use_pressure), ("pgo", use_pgo))
-                 if v is not None}
+    overrides = {k: v for k, v in (("matcher", matcher), ("imu", use_imu), ("pressure", use_pressure), ("pgo", use_pgo),
+                                   ("vision", use_vision)) if v is not None}
     cfg = replace(cfg, **overrides)
     validate_config(cfg)
     out = Path(out_dir)

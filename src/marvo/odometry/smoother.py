@@ -102,8 +102,8 @@ class SmootherConfig:
     # m/s per sqrt(s), along the IMU's x, y, z: how fast the velocity in the vehicle's own frame may wander
     # between keyframes (a vehicle model for underwater vehicles, Huber-robust). On a constant-speed leg the
     # accelerometer's along-track bias and a change of speed look alike to the IMU; this tells them apart.
-    # With the learned front end, 60 s 9C transects 92.6 -> 3.0 % and 294 -> 14.5 % SE(3) ATE, the 9C survey
-    # seed 6 2.92 -> 1.27 %, 7C/3C dives within 0.06 points; orb's 3C transect 0.27 -> 0.44 % (docs/odometry.md,
+    # With the learned front end, 60 s 9C transects 92.6 -> 3.0 % (10.6 % on another machine) and 294 -> 14.5 %
+    # SE(3) ATE, the 9C survey seed 6 2.92 -> 1.27 %, 7C/3C dives within 0.06 points; orb's 3C transect 0.27 -> 0.44 % (docs/odometry.md,
     # "A vehicle model"). It assumes slow speed changes: zeros switch it off for a hand-held, aerial or
     # hand-piloted rig
     body_velocity_sigma: tuple[float, float, float] = (0.05, 0.05, 0.05)
