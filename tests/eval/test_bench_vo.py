@@ -186,6 +186,7 @@ def test_what_the_images_add_is_read_against_the_no_vision_row():
     assert ("What the images add (SE(3) ATE % with and without vision): survey 9C 60s seed 6 640x480: no vision "
             "3.00 %, orb 50.00 %, marvo 2.50 %, seabed transmission G 9.2e-04.") in text
     assert "survey 7C 60s seed 3 320x240: no vision" not in text
+    assert "survey 9C 60s seed 6 640x480: 95 % tracked, 2.50 % (seabed transmission G 9.2e-04)" in text
 
 
 def test_seabed_transmission_is_the_median_of_the_stored_fields(tmp_path):

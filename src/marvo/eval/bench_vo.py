@@ -260,11 +260,13 @@ def target_lines(results: list[dict]) -> list[str]:
         if pct:
             out.append(f"- {method}, SE(3) ATE on 7C surveys: {', '.join(f'{p:.2f} % ({n})' for n, p in pct)} "
                        f"(target <= 0.5 %): {'met' if max(p for _, p in pct) <= 0.5 else 'MISSED'}.")
-        nine = [(d["dive"], row(d, method)) for d in results if " 9C " in f" {d['dive']} " and "loop" not in d["dive"]]
-        nine = [(n, r) for n, r in nine if r is not None and r.get("tracked") is not None]
+        nine = [(d, row(d, method)) for d in results if " 9C " in f" {d['dive']} " and "loop" not in d["dive"]]
+        nine = [(d, r) for d, r in nine if r is not None and r.get("tracked") is not None]
         if nine:
             ok = all(r["tracked"] >= 0.9 and (_pct(r) or np.inf) <= 3.0 for _, r in nine)
-            cells = ", ".join(f"{n}: {100 * r['tracked']:.0f} % tracked, {_fmt(_pct(r), '.2f')} %" for n, r in nine)
+            cells = ", ".join(f"{d['dive']}: {100 * r['tracked']:.0f} % tracked, {_fmt(_pct(r), '.2f')} %"
+                              + (f" (seabed transmission G {d['seabed_transmission'][1]:.1e})" if d.get("seabed_transmission") else "")
+                              for d, r in nine)
             out.append(f"- {method} on 9C surveys and transects: {cells} (target >= 90 % tracked and <= 3 %): "
                        f"{'met' if ok else 'MISSED'}.")
     if learned:
