@@ -298,7 +298,8 @@ class Odometry:
             return False
         if self.k < 0 and not self._sensors_ready(t):
             return False
-        img = self._load(i, image)
+        # without vision only the first frame is read (it starts the world); the others are lost by choice
+        img = self._load(i, image) if self.cfg.vision or self.k < 0 else None
         if self.k < 0:
             if img is None:
                 return False
@@ -336,8 +337,6 @@ class Odometry:
         if kf_est is not None:  # the world's up in the keyframe's camera, from the smoother's attitude
             up_kf = (kf_est.pose.rotation().matrix() @ self.R_bs)[2]
         t_track = time.perf_counter()
-        if not self.cfg.vision:  # no matching: every frame is lost by choice, and says so once (below)
-            img = None
         track = self.tracker.track(img, R_prior, up_kf) if img is not None else FrameTrack(state=LOST)
         self.matched += img is not None
         self.cost_s["match"] += track.match_ms * 1e-3
@@ -348,7 +347,7 @@ class Odometry:
         self.skipped.clear()
         self.last_state = track.state
         if track.state == LOST and not self.lost_run and not self.cfg.vision:
-            log.info("vision: false: no frame is matched, IMU and pressure carry the state")
+            log.info("vision: false: no frame is read or matched, IMU and pressure carry the state")
         elif track.state == LOST and not self.lost_run:
             self.faults.warn("tracking_lost", "visual tracking lost at t=%.2f s (frame %d): IMU and pressure carry the state", t, i)
         elif track.state != LOST and self.lost_run:
@@ -379,8 +378,7 @@ class Odometry:
         self.cost_s["backend"] += backend_ms * 1e-3
         kf.add(k, i, t, track, cons, smoother, backend_ms=backend_ms)
         if img is not None:
-            if self.cfg.vision:
-                tracker.set_keyframe(img, t, k, last_track=track)
+            tracker.set_keyframe(img, t, k, last_track=track)
             if self.gyro is not None:
                 self.gyro.reset(t, smoother.estimates[k].bias.gyroscope())
         self._keep_keyframe(k, i, img)
