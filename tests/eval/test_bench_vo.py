@@ -14,7 +14,8 @@ def _row(method, **kw):
 def _results():
     base = _row("ORB VO (frame-to-frame)", ate_se3_m=None, vertical_rmse_m=None, backend_p95_ms=None, tracked=None)
     return [{"dive": "survey 7C 60s seed 3 320x240", "rows": [_row("MARVO (orb)"), _row("MARVO (marvo)", ate_se3_m=0.1, rtf=0.8, match_ms_per_frame=120.0), base]},
-            {"dive": "survey 9C 60s seed 6 640x480", "rows": [_row("MARVO (orb)", ate_sim3_m=1.5, tracked=0.1, ate_se3_m=20.0),
+            {"dive": "survey 9C 60s seed 6 640x480", "rows": [_row("MARVO (orb)", ate_sim3_m=1.5, tracked=0.1, ate_se3_m=20.0,
+                                                                   sim3_scale=0.25),
                                                               _row("MARVO (marvo)", tracked=0.95, ate_se3_m=1.0), base]}]
 
 
@@ -28,7 +29,9 @@ def test_markdown_section_averages_over_dives_and_names_front_ends():
     assert "| MARVO (orb) | 1.000 | 10.350 |" in md  # means of 0.5/1.5 and 0.7/20
     assert "| ORB VO (frame-to-frame) | 0.500 | n/a |" in md
     assert "320x240, 640x480" in md and "`marvo bench vo`" in md
-    assert "| survey 9C 60s seed 6 640x480 | 40.0 | MARVO (orb) | 1.500 | 20.000 | 50.00 |" in md
+    assert "| survey 9C 60s seed 6 640x480 | 40.0 | MARVO (orb) | 1.500 | 0.250 | 20.000 | 50.00 |" in md
+    # a results file written before the rows held their Sim(3) scale reads n/a there
+    assert "| survey 7C 60s seed 3 320x240 | 40.0 | MARVO (orb) | 0.500 | n/a | 0.700 |" in md
 
 
 def test_replace_section_keeps_other_sections():

@@ -196,6 +196,23 @@ def test_detector_free_matchers_widen_the_scale_ratio_association():
     assert KeyframeTracker(_NoMatcher(), K, 640, 480).cfg.ratio_match_px == FrontendConfig().ratio_match_px
 
 
+def test_the_subpixel_refinement_grows_with_the_matchers_grid():
+    """A 640x480 dive matched at 320x240 has a 16 px grid: twice the window and the shift of 320x240 input."""
+    from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
+
+    class _Grid(_NoMatcher):
+        def keypoint_grid_px(self, width, height):
+            return 8.0 * width / 320
+
+    base = FrontendConfig()
+    small, large = KeyframeTracker(_Grid(), K, 320, 240).cfg, KeyframeTracker(_Grid(), K, 640, 480).cfg
+    assert (small.subpixel_window_px, small.subpixel_max_shift_px) == (base.subpixel_window_px, base.subpixel_max_shift_px)
+    assert large.subpixel_window_px == 2 * base.subpixel_window_px + 1  # odd, as Lucas-Kanade's window is centred
+    assert large.subpixel_max_shift_px == 2 * base.subpixel_max_shift_px
+    off = KeyframeTracker(_Grid(), K, 640, 480, FrontendConfig(subpixel_window_px=0))
+    assert not off.refine and off.cfg.subpixel_window_px == 0
+
+
 def test_a_start_over_a_flat_seabed_is_not_read_as_still():
     """3 cm of sideways motion 2.9 m over a plane (about 2.5 px of flow at f = 240 px): a homography of pure
     rotation explains it, so without the gyro's rotation the pair looks still; with it, the parallax stays

@@ -98,7 +98,7 @@ def run_dive_methods(seq: Path, work: Path, vocabulary: Path | None, quick: bool
             rows.append(_failed_row(name, s.get("real_time_factor"), s.get("matcher")))
             continue
         rows.append({"method": name, "ate_sim3_m": sim3["ate_sim3_m"], "ate_se3_m": sim3["ate_se3_m"],
-                     "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
+                     "sim3_scale": sim3.get("sim3_scale"), "rpe_deg_per_m": sim3["rpe_rot_deg_per_m"], "drift_pct": sim3["drift_pct"],
                      "path_m": sim3["path_length_m"], "vertical_rmse_m": sim3["vertical_rmse_m"],
                      "rtf": s["real_time_factor"], "backend_p95_ms": s["backend_ms_p95"], "matcher": s["matcher"],
                      "loops": s.get("loops"), "tracked": (s["tracking"]["ok"] + s["tracking"]["degraded"]) / s["frames"],
@@ -215,7 +215,9 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
              f"({time.strftime('%Y-%m-%d')}), {len(results)} generated dive(s) at {', '.join(sizes) or 'n/a'}, "
              f"{RATE_HZ:g} Hz camera, 200 Hz IMU, pressure. Each MARVO row names its front end (matcher). "
              f"{front_end_note()} "
-             "ATE after Sim(3) alignment (as the paper's Table 2); SE(3) ATE for the metric MARVO runs; RPE over "
+             "ATE after Sim(3) alignment (as the paper's Table 2), with its scale (the factor that aligns the estimate "
+             "with the truth: over 1, the estimate is short; the metric error it leaves to the SE(3) ATE); SE(3) ATE "
+             "for the metric MARVO runs; RPE over "
              "1 m segments; drift KITTI-style over 10-50 % of the path; tracked: share of frames ok or degraded; "
              "match: matcher ms per frame of the dive (frames skipped while no keyframe is due cost none).",
              "", "| method | ATE Sim(3) (m) | ATE SE(3) (m) | RPE (deg/m) | drift (%) | tracked | match (ms/frame) | real-time factor | back end p95 (ms) |",
@@ -233,12 +235,12 @@ def markdown_section(results: list[dict], command: str, quick: bool) -> str:
     lines += [""] + target_lines(results)
     lines += ["", "Per dive (loops: accepted, with precision P and recall R of the true revisits, keyframes that see "
               "half an earlier keyframe's view again 15 s or more later; `eval.loop_check.loop_precision_recall`):", "",
-              "| dive | path (m) | method | ATE Sim(3) | ATE SE(3) | ATE SE(3) % | vertical RMSE | drift % | tracked | loops |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
+              "| dive | path (m) | method | ATE Sim(3) | Sim(3) scale | ATE SE(3) | ATE SE(3) % | vertical RMSE | drift % | tracked | loops |",
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for d in results:
         for r in d["rows"]:
             lines.append(f"| {d['dive']} | {_fmt(r['path_m'], '.1f')} | {r['method']} | {_fmt(r['ate_sim3_m'])} | "
-                         f"{_fmt(r['ate_se3_m'])} | {_fmt(_pct(r), '.2f')} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
+                         f"{_fmt(r.get('sim3_scale'))} | {_fmt(r['ate_se3_m'])} | {_fmt(_pct(r), '.2f')} | {_fmt(r['vertical_rmse_m'])} | {_fmt(r['drift_pct'], '.2f')} | "
                          f"{_fmt(r.get('tracked'), '.2f')} | {_loops_cell(r)} |")
     if quick:
         lines += ["", "(`--quick`: 20 s dives; the full run uses 60 s dives.)"]

@@ -19,6 +19,9 @@ from marvo.matching.refine import refine_matches_subpixel
 from marvo.odometry.preprocess import contrast_normalise
 
 OK, DEGRADED, LOST = "ok", "degraded", "lost"
+#: the keypoint grid (px) at which ``FrontendConfig``'s sub-pixel window and shift hold: the learned matcher's
+#: stride at its working size; a matcher whose grid is coarser in the input's pixels gets them in proportion
+SUBPIXEL_REFERENCE_GRID_PX = 8.0
 
 
 @dataclass
@@ -61,9 +64,14 @@ class FrontendConfig:
     max_skipped_frames: int = 0
     # detector-free matches are refined to sub-pixel by Lucas-Kanade on CLAHE frames (matching/refine.py):
     # the translation direction's median error fell from 0.78 to 0.13 deg on the 7C survey's keyframe pairs
-    # (python -m marvo.commands.frontend_check, docs/odometry.md)
+    # (python -m marvo.commands.frontend_check, docs/odometry.md). Window and shift are in pixels of a matcher
+    # whose keypoint grid is SUBPIXEL_REFERENCE_GRID_PX (the learned matcher at its working size) and grow with
+    # the grid: a 640x480 dive matched at 320x240 has twice the matcher's error in its own pixels
     subpixel_window_px: int = 15
-    subpixel_max_shift_px: float = 2.0  # a refinement moving a match further than this keeps the matcher's position
+    # a refinement moving a match further than this keeps the matcher's position; 2 px kept most 9C and 640x480
+    # matches where the matcher put them (share within 1 working px: 0.65 / 0.84, with 6 px 0.90 / 0.94;
+    # docs/odometry.md, "How far the refinement may move a match")
+    subpixel_max_shift_px: float = 6.0
     # match once the predicted parallax reaches this share of the keyframe bound: the prediction (the rate of
     # the last frame matched against this keyframe, else of the last keyframe interval) was within 1 % on the
     # 7C survey's steady legs, and a frame matched short of the bound is a second match for one keyframe
@@ -161,6 +169,10 @@ class KeyframeTracker:
         grid = matcher.keypoint_grid_px(width, height) if hasattr(matcher, "keypoint_grid_px") else None
         if grid is not None and 0.5 * grid > cfg.ratio_match_px:
             cfg = replace(cfg, ratio_match_px=0.5 * grid)
+        if grid is not None:
+            k = grid / SUBPIXEL_REFERENCE_GRID_PX
+            cfg = replace(cfg, subpixel_window_px=int(round(cfg.subpixel_window_px * k)) | 1 if cfg.subpixel_window_px > 0 else 0,
+                          subpixel_max_shift_px=cfg.subpixel_max_shift_px * k)
         self.cfg = cfg
         self.kf_image: np.ndarray | None = None
         self.parallax_rate: float | None = None  # px/s over the last keyframe interval
