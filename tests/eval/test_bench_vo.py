@@ -60,7 +60,13 @@ def test_target_lines_read_the_targets_off_the_rows():
     assert "real-time factor 0.80-1.20 (target >= 1) and matcher cost 20-120 ms per frame" in text
     assert "median 0.50, worst 0.75 over 2 dives (target <= 0.4)" in text  # 0.5/2 and 1.5/2
     res[1]["rows"][1]["ate_se3_m"] = 30.0
-    assert "MISSED on 1 dive(s): survey 9C 60s seed 6 640x480." in "\n".join(target_lines(res))
+    text = "\n".join(target_lines(res))
+    # the missed dive shows both front ends' SE(3) and Sim(3) errors: here the learned path's shape is the better one
+    assert ("MISSED on 1 dive(s): survey 9C 60s seed 6 640x480 (75.00 vs 50.00 %; Sim(3) ATE 0.500 vs 1.500 m, "
+            "scale 0.250)." in text)
+    assert "Sim(3) ATE (the path's shape, without its metric scale) no worse than MARVO (orb)'s on 2 of 2 dives" in text
+    res[1]["rows"][1]["ate_sim3_m"] = 2.0
+    assert "on 1 of 2 dives" in "\n".join(target_lines(res))
 
 
 def test_a_jpeg_recorded_dive_counts_for_no_worse_than_orb_but_not_for_the_7c_survey_target():
@@ -72,7 +78,7 @@ def test_a_jpeg_recorded_dive_counts_for_no_worse_than_orb_but_not_for_the_7c_su
     assert "MARVO (marvo), SE(3) ATE on 7C surveys: 0.25 % (survey 7C 60s seed 3 320x240) (target <= 0.5 %): met" in text
     assert "met on every dive" in text
     res[-1]["rows"][1]["ate_se3_m"] = 200.0
-    assert "MISSED on 1 dive(s): survey 7C 20s seed 4 320x240 JPEG q50." in "\n".join(target_lines(res))
+    assert "MISSED on 1 dive(s): survey 7C 20s seed 4 320x240 JPEG q50 (500.00 vs 250.00 %" in "\n".join(target_lines(res))
     assert "320x240, 640x480" in markdown_section(res, "marvo bench vo --quick", quick=True)
 
 

@@ -272,10 +272,21 @@ def target_lines(results: list[dict]) -> list[str]:
             out.append(f"- {method} on 9C surveys and transects: {cells} (target >= 90 % tracked and <= 3 %): "
                        f"{'met' if ok else 'MISSED'}.")
     if learned:
-        worse = [d["dive"] for d in results for a, b in [(row(d, learned), row(d, "MARVO (orb)"))]
-                 if a and b and a.get("ate_se3_m") is not None and b.get("ate_se3_m") is not None and a["ate_se3_m"] > b["ate_se3_m"]]
+        pairs = [(d["dive"], a, b) for d in results for a, b in [(row(d, learned), row(d, "MARVO (orb)"))] if a and b]
+
+        def scale(r):
+            return f", scale {r['sim3_scale']:.3f}" if r.get("sim3_scale") is not None else ""
+
+        worse = [f"{name} ({_fmt(_pct(a), '.2f')} vs {_fmt(_pct(b), '.2f')} %; Sim(3) ATE {_fmt(a['ate_sim3_m'])}{scale(a)} "
+                 f"vs {_fmt(b['ate_sim3_m'])} m{scale(b)})" for name, a, b in pairs
+                 if a.get("ate_se3_m") is not None and b.get("ate_se3_m") is not None and a["ate_se3_m"] > b["ate_se3_m"]]
         out.append(f"- {learned} no worse than MARVO (orb) (SE(3) ATE, same dive): "
                    + ("met on every dive." if not worse else f"MISSED on {len(worse)} dive(s): {'; '.join(worse)}."))
+        shaped = [(a["ate_sim3_m"] <= b["ate_sim3_m"]) for _, a, b in pairs
+                  if a.get("ate_sim3_m") is not None and b.get("ate_sim3_m") is not None]
+        if shaped:
+            out.append(f"- {learned} Sim(3) ATE (the path's shape, without its metric scale) no worse than MARVO (orb)'s "
+                       f"on {sum(shaped)} of {len(shaped)} dives (read beside the line above, not a target of its own).")
         rtf = [r["rtf"] for d in results for r in [row(d, learned)] if r and r.get("rtf") is not None]
         mms = [r["match_ms_per_frame"] for d in results for r in [row(d, learned)] if r and r.get("match_ms_per_frame") is not None]
         if rtf:
