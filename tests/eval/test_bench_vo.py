@@ -62,8 +62,8 @@ def test_target_lines_read_the_targets_off_the_rows():
     res[1]["rows"][1]["ate_se3_m"] = 30.0
     text = "\n".join(target_lines(res))
     # the missed dive shows both front ends' SE(3) and Sim(3) errors: here the learned path's shape is the better one
-    assert ("MISSED on 1 dive(s): survey 9C 60s seed 6 640x480 (75.00 vs 50.00 %; Sim(3) ATE 0.500 vs 1.500 m, "
-            "scale 0.250)." in text)
+    assert ("MISSED on 1 dive(s): survey 9C 60s seed 6 640x480 (75.00 vs 50.00 %; Sim(3) ATE 0.500 m vs 1.500 m "
+            "(scale 0.250))." in text)
     assert "Sim(3) ATE (the path's shape, without its metric scale) no worse than MARVO (orb)'s on 2 of 2 dives" in text
     res[1]["rows"][1]["ate_sim3_m"] = 2.0
     assert "on 1 of 2 dives" in "\n".join(target_lines(res))

@@ -275,9 +275,9 @@ def target_lines(results: list[dict]) -> list[str]:
         pairs = [(d["dive"], a, b) for d in results for a, b in [(row(d, learned), row(d, "MARVO (orb)"))] if a and b]
 
         def scale(r):
-            return f", scale {r['sim3_scale']:.3f}" if r.get("sim3_scale") is not None else ""
+            return f" (scale {r['sim3_scale']:.3f})" if r.get("sim3_scale") is not None else ""
 
-        worse = [f"{name} ({_fmt(_pct(a), '.2f')} vs {_fmt(_pct(b), '.2f')} %; Sim(3) ATE {_fmt(a['ate_sim3_m'])}{scale(a)} "
+        worse = [f"{name} ({_fmt(_pct(a), '.2f')} vs {_fmt(_pct(b), '.2f')} %; Sim(3) ATE {_fmt(a['ate_sim3_m'])} m{scale(a)} "
                  f"vs {_fmt(b['ate_sim3_m'])} m{scale(b)})" for name, a, b in pairs
                  if a.get("ate_se3_m") is not None and b.get("ate_se3_m") is not None and a["ate_se3_m"] > b["ate_se3_m"]]
         out.append(f"- {learned} no worse than MARVO (orb) (SE(3) ATE, same dive): "
