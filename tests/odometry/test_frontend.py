@@ -185,12 +185,15 @@ def test_a_skipping_front_end_matches_once_per_keyframe():
     assert len(matched) == 50 and all(abs(p - 18.6) < 0.05 for p in kf_parallax[1:])
 
 
+class _Grid(_NoMatcher):
+    """A detector-free matcher working at 320x240: its keypoint grid is 8 px there, 16 px at 640x480."""
+
+    def keypoint_grid_px(self, width, height):
+        return 8.0 * width / 320
+
+
 def test_detector_free_matchers_widen_the_scale_ratio_association():
     from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
-
-    class _Grid(_NoMatcher):
-        def keypoint_grid_px(self, width, height):
-            return 8.0 * width / 320
 
     assert KeyframeTracker(_Grid(), K, 640, 480).cfg.ratio_match_px == 8.0
     assert KeyframeTracker(_NoMatcher(), K, 640, 480).cfg.ratio_match_px == FrontendConfig().ratio_match_px
@@ -199,10 +202,6 @@ def test_detector_free_matchers_widen_the_scale_ratio_association():
 def test_the_subpixel_refinement_grows_with_the_matchers_grid():
     """A 640x480 dive matched at 320x240 has a 16 px grid: twice the window and the shift of 320x240 input."""
     from marvo.odometry.frontend import FrontendConfig, KeyframeTracker
-
-    class _Grid(_NoMatcher):
-        def keypoint_grid_px(self, width, height):
-            return 8.0 * width / 320
 
     base = FrontendConfig()
     small, large = KeyframeTracker(_Grid(), K, 320, 240).cfg, KeyframeTracker(_Grid(), K, 640, 480).cfg

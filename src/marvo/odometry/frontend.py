@@ -167,11 +167,10 @@ class KeyframeTracker:
         self.width, self.height = width, height
         cfg = config or FrontendConfig()
         grid = matcher.keypoint_grid_px(width, height) if hasattr(matcher, "keypoint_grid_px") else None
-        if grid is not None and 0.5 * grid > cfg.ratio_match_px:
-            cfg = replace(cfg, ratio_match_px=0.5 * grid)
         if grid is not None:
             k = grid / SUBPIXEL_REFERENCE_GRID_PX
-            cfg = replace(cfg, subpixel_window_px=int(round(cfg.subpixel_window_px * k)) | 1 if cfg.subpixel_window_px > 0 else 0,
+            window = int(round(cfg.subpixel_window_px * k)) | 1 if cfg.subpixel_window_px > 0 else 0
+            cfg = replace(cfg, ratio_match_px=max(cfg.ratio_match_px, 0.5 * grid), subpixel_window_px=window,
                           subpixel_max_shift_px=cfg.subpixel_max_shift_px * k)
         self.cfg = cfg
         self.kf_image: np.ndarray | None = None
