@@ -289,3 +289,115 @@ def test_vehicle_model_tells_an_along_track_bias_from_a_change_of_speed():
     assert err_off > 0.1  # 0.24 m/s measured: the bias times the leg's 12 s, none of it taken as bias
     assert err_on < 0.02
     assert bias_on == pytest.approx(0.02, abs=0.005)
+
+
+def _still_then_turn_in_place(bias=np.array([0.02, -0.01, 0.0]), still=2.0, seconds=20.0, kf_dt=0.5):
+    """A level vehicle at rest for ``still`` s, then turning once about the vertical in place over ``seconds``,
+    its accelerometer reading ``bias`` (body axes) too much. The first attitude comes from the still window, as
+    the estimator takes it (``static_initialisation``, which reads the bias as tilt); the images say "still",
+    with the true rotations. Returns the last keyframe's tilt error (rad) and accelerometer bias estimate."""
+    rate = 200.0
+    t = np.arange(0.0, still + seconds + 0.1, 1.0 / rate)
+    w = np.where(t >= still, 2.0 * np.pi / seconds, 0.0)
+    psi = np.r_[0.0, np.cumsum(0.5 * (w[1:] + w[:-1]) / rate)]
+    f = np.tile(np.array([0.0, 0.0, syn.GRAVITY]) + bias, (len(t), 1))
+    imu = np.column_stack([t * 1e9, np.zeros((len(t), 2)), w, f])
+    z = -5.0
+    pose = lambda ti: gtsam.Pose3(gtsam.Rot3.Rz(float(np.interp(ti, t, psi))), np.array([0.0, 0.0, z]))  # noqa: E731
+    init = static_initialisation(imu, still)
+    sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3), SmootherConfig())
+    sm.initialise(0, KeyframeEstimate(t=still, pose=gtsam.Pose3(gtsam.Rot3(init.R_wb), np.array([0.0, 0.0, z]))),
+                  z_meas=z, z_sigma=0.01)
+    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
+    times = np.arange(still + kf_dt, still + seconds + 1e-9, kf_dt)
+    for k, tk in enumerate(times, start=1):
+        tp = times[k - 2] if k > 1 else still
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, tp, tk)
+        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(), u_ij=np.array([0.0, 0.0, 1.0]),
+                             sigma_rot=1e-3, sigma_dir=1e-2, use_direction=False, stationary=True)
+        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+    last = sm.estimates[len(times)]
+    up = last.pose.rotation().matrix()[2] @ pose(times[-1]).rotation().matrix()[2]
+    return float(np.arccos(np.clip(up, -1.0, 1.0))), np.asarray(last.bias.accelerometer())
+
+
+def test_a_turn_tells_the_accelerometer_bias_from_the_tilt_the_still_start_read_it_as():
+    """At rest a horizontal accelerometer bias reads as tilt: the still window puts 0.02 m/s^2 into 2.3 mrad of
+    tilt. Turning, the bias turns with the vehicle and the tilt does not, so the two come apart, as far as the
+    first attitude's prior lets them: with roll and pitch held to 1 mrad (the yaw's sigma) the tilt error was
+    still 1.09 mrad after a full turn and the bias estimate (0.010, -0.005) m/s^2; with the tilt prior taken
+    from the accelerometer-bias prior (0.05 / g = 5.1 mrad) 0.14 mrad and (0.019, -0.009)."""
+    bias = np.array([0.02, -0.01, 0.0])
+    tilt_error, bias_est = _still_then_turn_in_place(bias)
+    assert tilt_error < 0.4e-3
+    np.testing.assert_allclose(bias_est[:2], bias[:2], atol=3e-3)
+
+
+def test_the_first_priors_tilt_sigma_is_the_accelerometer_bias_over_g_and_its_yaw_the_gauge():
+    """The first pose's rotation sigma about the world's up (in the body's axes, for a tilted body) is
+    ``prior_rot_sigma``, across it ``prior_accel_bias_sigma / g`` with an IMU; without one all three axes hold
+    ``prior_rot_sigma``."""
+    R = gtsam.Rot3.RzRyRx(0.3, -0.2, 1.0)
+    up = R.matrix()[2]  # the world's up in the body's axes
+    across = np.cross(up, [1.0, 0.0, 0.0])
+    across /= np.linalg.norm(across)
+    cfg = SmootherConfig(prior_rot_sigma=1e-3, prior_accel_bias_sigma=0.04)
+    for params, tilt in ((preintegration_params(NOISE), 0.04 / 9.80665), (None, 1e-3)):
+        sm = KeyframeSmoother(syn.T_BS_DOWN, params, np.zeros(3), cfg)
+        sm.initialise(0, KeyframeEstimate(t=0.0, pose=gtsam.Pose3(R, np.zeros(3))))
+        S = sm._smoother.marginalCovariance(gtsam.symbol("x", 0))[:3, :3]
+        assert np.sqrt(up @ S @ up) == pytest.approx(1e-3, rel=1e-6)
+        assert np.sqrt(across @ S @ across) == pytest.approx(tilt, rel=1e-6)
+
+
+def _push_off_gyro_bias_excursion(gyro_bias_sigma: bool, seed: int, bias=np.array([0.002, -0.004, 0.003])) -> float:
+    """A level vehicle at rest for 2 s, then pushing off at 0.235 m/s^2 for 2 s and cruising, with noisy IMU
+    readings (``NOISE``) and a gyro reading ``bias``; vision gives rotation (weak, as when it is the gyro's) and
+    direction. Returns the largest error (rad/s, any axis) of the online gyro-bias estimate, with the first prior
+    from the still window's spread (``StaticInit.gyro_bias_sigma``) or from ``prior_gyro_bias_sigma``."""
+    rng = np.random.default_rng(seed)
+    rate, still, push, acc, end, kf_dt, z = 200.0, 2.0, 2.0, 0.235, 10.0, 0.4, -5.0
+    t = np.arange(0.0, end + 0.1, 1.0 / rate)
+    a = np.where((t >= still) & (t < still + push), acc, 0.0)
+    v = np.r_[0.0, np.cumsum(0.5 * (a[1:] + a[:-1]) / rate)]
+    x = np.r_[0.0, np.cumsum(0.5 * (v[1:] + v[:-1]) / rate)]
+    w = bias + rng.normal(0.0, NOISE.gyroscope_noise_density * np.sqrt(rate), (len(t), 3))
+    f = np.column_stack([a, np.zeros(len(t)), np.full(len(t), syn.GRAVITY)])
+    f += rng.normal(0.0, NOISE.accelerometer_noise_density * np.sqrt(rate), (len(t), 3))
+    imu = np.column_stack([t * 1e9, w, f])
+    pose = lambda ti: gtsam.Pose3(gtsam.Rot3(), np.array([float(np.interp(ti, t, x)), 0.0, z]))  # noqa: E731
+    init = static_initialisation(imu, 0.5)
+    sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3), SmootherConfig())
+    t0 = 1.0
+    sm.initialise(0, KeyframeEstimate(t=t0, pose=gtsam.Pose3(gtsam.Rot3(init.R_wb), np.array([0.0, 0.0, z])),
+                                      bias=gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)),
+                  z_meas=z, z_sigma=0.01, gyro_bias_sigma=init.gyro_bias_sigma if gyro_bias_sigma else None)
+    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
+    times = np.arange(t0 + kf_dt, end + 1e-9, kf_dt)
+    worst = 0.0
+    for k, tk in enumerate(times, start=1):
+        tp = times[k - 2] if k > 1 else t0
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, tp, tk)
+        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
+        u = np.asarray(rel.translation())
+        moving = np.linalg.norm(u) > 1e-4
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(),
+                             u_ij=u / np.linalg.norm(u) if moving else np.array([0.0, 0.0, 1.0]), sigma_rot=0.05,
+                             sigma_dir=1e-2, use_direction=moving, stationary=not moving)
+        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+        worst = max(worst, float(np.abs(np.asarray(sm.estimates[k].bias.gyroscope()) - bias).max()))
+    return worst
+
+
+def test_the_still_windows_gyro_bias_holds_through_the_push_off():
+    """At the push-off the forward acceleration can also be read as the vehicle pitching (a gravity share),
+    which the vehicle model favours, and a loose gyro-bias prior lets the smoother pitch it: with
+    ``prior_gyro_bias_sigma`` (2e-3 rad/s) the online estimate went 2.8-3.5 mrad/s off on these three noise
+    draws, while the 1 s still window had measured it to 1.6-1.7e-4 (its mean's standard error). With that
+    standard error as the prior (at least ``min_still_gyro_bias_sigma``) it stayed within 0.2-0.6 mrad/s."""
+    for seed in (0, 1, 2):
+        assert _push_off_gyro_bias_excursion(True, seed) < 1.0e-3
+    assert _push_off_gyro_bias_excursion(False, 0) > 2.0e-3

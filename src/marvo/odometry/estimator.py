@@ -429,7 +429,7 @@ class Odometry:
         self.smoother = KeyframeSmoother(self.T_bs, preintegration_params(noise) if noise is not None else None,
                                          depth.lever_arm if depth is not None else None, self.cfg.smoother)
         bias = gtsam.imuBias.ConstantBias()
-        moving = False
+        moving, gyro_sigma = False, None
         if noise is not None:
             imu_arr = self._imu()
             self.gyro = GyroRotation(imu_arr)
@@ -443,6 +443,7 @@ class Odometry:
             # then starts at zero and is left to the smoother (with a wider prior)
             if init.low_motion:
                 bias = gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)
+                gyro_sigma = init.gyro_bias_sigma
             else:
                 moving = True
         else:
@@ -453,7 +454,8 @@ class Odometry:
         if z is not None:
             p[2] -= (R_wb @ depth.lever_arm)[2]
         est = KeyframeEstimate(t=t, pose=gtsam.Pose3(gtsam.Rot3(R_wb), p), velocity=np.zeros(3), bias=bias)
-        self.smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05, moving=moving)
+        self.smoother.initialise(0, est, z_meas=z, z_sigma=depth.sigma if depth is not None else 0.05, moving=moving,
+                                 gyro_bias_sigma=gyro_sigma)
 
     # the end of the dive -----------------------------------------------------------------------------
     def finish(self) -> OdometryResult:

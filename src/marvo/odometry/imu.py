@@ -39,6 +39,9 @@ class StaticInit:
     gravity: float  # measured |specific force|, m/s^2
     low_motion: bool  # False when no window was still enough: the init is then a best guess
     window: tuple[float, float]  # seconds
+    # (3,) rad/s: the standard error of the window's mean gyro (its spread over the root of its samples),
+    # how well the window measured the gyro bias
+    gyro_bias_sigma: np.ndarray | None = None
 
 
 #: stillness score (accel-norm std + g * gyro std) below which a window counts as low-motion
@@ -105,7 +108,7 @@ def static_initialisation(imu: np.ndarray, t_start_s: float, window_s: float = 1
     # (0.65 m/s^2 accel-norm spread, 0.05 rad/s gyro spread); walking or swimming scores well above 2
     low_motion = score < LOW_MOTION_SCORE
     return StaticInit(R_wb=R_wb, gyro_bias=ww.mean(axis=0), gravity=g, low_motion=low_motion,
-                      window=(float(t[start]), float(t[start + n - 1])))
+                      window=(float(t[start]), float(t[start + n - 1])), gyro_bias_sigma=ww.std(axis=0) / np.sqrt(n))
 
 
 def preintegrate(pim: gtsam.PreintegratedCombinedMeasurements, imu: np.ndarray, t0_s: float, t1_s: float) -> float:

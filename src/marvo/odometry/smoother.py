@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import gtsam
 import numpy as np
 
+from marvo.io.units import STANDARD_GRAVITY_M_S2
 from marvo.odometry.factors import (body_velocity_factor, depth_factor, huber, rotation_factor, scale_ratio_factor,
                                     stationary_factor, visual_factor)
 from marvo.odometry.lie import axis_information
@@ -86,10 +87,18 @@ class SmootherConfig:
     """Window and prior settings; sigmas are one standard deviation."""
 
     lag_s: float = 3.0  # seconds of keyframes kept; longer windows cost more per update than they gain
-    prior_rot_sigma: float = 1e-3  # rad: the first attitude is fixed by the gravity initialisation
+    # rad: the first attitude's yaw (the world's gauge), and its roll and pitch without an IMU. With one, roll
+    # and pitch get prior_accel_bias_sigma / g: the still window reads the accelerometer's bias as tilt, so the
+    # gravity initialisation knows the tilt no better than the bias (docs/odometry.md, "The first tilt")
+    prior_rot_sigma: float = 1e-3
     prior_pos_sigma: float = 1e-3  # m: the first position defines the world origin
     prior_vel_sigma: float = 0.5  # m/s: an AUV cruises below this
-    prior_gyro_bias_sigma: float = 2e-3  # rad/s after the static window
+    prior_gyro_bias_sigma: float = 2e-3  # rad/s: a restarted window's, and the first one's without a still window's spread
+    # rad/s: after a still window the first gyro-bias prior is the standard error of the window's mean gyro, at
+    # least this. With the 2e-3 above, the bench's 60 s 9C loop moved its gyro bias by 3.8 mrad/s online during
+    # the push-off (the still window had it to 0.3), and the gyro's rotations handed to the front end were
+    # 1.6 mrad off (docs/odometry.md, "The gyro bias at the push-off")
+    min_still_gyro_bias_sigma: float = 2e-4
     prior_gyro_bias_sigma_moving: float = 0.01  # rad/s when the dive starts moving (typical MEMS turn-on bias)
     prior_accel_bias_sigma: float = 0.05  # m/s^2
     motion_rot_sigma_per_s: float = 0.3  # rad/s, the no-IMU constant-velocity prior
@@ -161,16 +170,29 @@ class KeyframeSmoother:
         return gtsam.PreintegratedCombinedMeasurements(self.imu_params, bias)
 
     def _prior_factors(self, k: int, est: KeyframeEstimate, graph: gtsam.NonlinearFactorGraph,
-                       values: gtsam.Values, stamps: dict, pos_sigma: float, rot_sigma: float) -> None:
+                       values: gtsam.Values, stamps: dict, pos_sigma: float, rot_sigma: float,
+                       tilt_sigma: float | None = None, gyro_bias_sigma: np.ndarray | None = None) -> None:
+        """Priors on keyframe k's state; ``tilt_sigma`` (rad), when given, is the roll and pitch sigma (about the
+        axes across the world's up), ``rot_sigma`` then only the yaw's; ``gyro_bias_sigma`` (3,) rad/s, when
+        given, how well a still window measured the gyro bias (``min_still_gyro_bias_sigma`` at least)."""
         c = self.cfg
-        sig = np.r_[np.full(3, rot_sigma), np.full(3, pos_sigma)]
-        graph.add(gtsam.PriorFactorPose3(X(k), est.pose, gtsam.noiseModel.Diagonal.Sigmas(sig)))
+        if tilt_sigma is None:
+            pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, rot_sigma), np.full(3, pos_sigma)])
+        else:
+            info = np.zeros((6, 6))
+            # Pose3's rotation error is in the body's axes (right perturbation), where the world's up is R^T e_z
+            info[:3, :3] = axis_information(est.pose.rotation().matrix()[2], rot_sigma, tilt_sigma)
+            info[3:, 3:] = np.eye(3) / pos_sigma**2
+            pose_noise = gtsam.noiseModel.Gaussian.Information(info)
+        graph.add(gtsam.PriorFactorPose3(X(k), est.pose, pose_noise))
         values.insert(X(k), est.pose)
         stamps[X(k)] = est.t
         if self.use_imu:
             graph.add(gtsam.PriorFactorVector(V(k), est.velocity, gtsam.noiseModel.Isotropic.Sigma(3, c.prior_vel_sigma)))
-            gyro_sigma = c.prior_gyro_bias_sigma_moving if self.moving_start else c.prior_gyro_bias_sigma
-            bias_sig = np.r_[np.full(3, c.prior_accel_bias_sigma), np.full(3, gyro_sigma)]
+            gyro_sigma = np.full(3, c.prior_gyro_bias_sigma_moving if self.moving_start else c.prior_gyro_bias_sigma)
+            if gyro_bias_sigma is not None:
+                gyro_sigma = np.maximum(np.asarray(gyro_bias_sigma, float), c.min_still_gyro_bias_sigma)
+            bias_sig = np.r_[np.full(3, c.prior_accel_bias_sigma), gyro_sigma]
             graph.add(gtsam.PriorFactorConstantBias(B(k), est.bias, gtsam.noiseModel.Diagonal.Sigmas(bias_sig)))
             values.insert(V(k), est.velocity)
             values.insert(B(k), est.bias)
@@ -178,13 +200,16 @@ class KeyframeSmoother:
             stamps[B(k)] = est.t
 
     def initialise(self, k: int, est: KeyframeEstimate, z_meas: float | None = None, z_sigma: float = 0.05,
-                   moving: bool = False) -> None:
+                   moving: bool = False, gyro_bias_sigma: np.ndarray | None = None) -> None:
         """Start the window at keyframe k with priors on its state (and a depth reading). ``moving``: the dive
         starts moving, so the gyro bias is not the still window's mean and gets the wider prior (also when the
-        state is later re-initialised)."""
+        state is later re-initialised); ``gyro_bias_sigma``: otherwise, the still window's standard error of its
+        mean gyro (``StaticInit.gyro_bias_sigma``)."""
         self.moving_start = moving
         graph, values, stamps = gtsam.NonlinearFactorGraph(), gtsam.Values(), {}
-        self._prior_factors(k, est, graph, values, stamps, self.cfg.prior_pos_sigma, self.cfg.prior_rot_sigma)
+        tilt = self.cfg.prior_accel_bias_sigma / STANDARD_GRAVITY_M_S2 if self.use_imu else None
+        self._prior_factors(k, est, graph, values, stamps, self.cfg.prior_pos_sigma, self.cfg.prior_rot_sigma, tilt,
+                            None if moving else gyro_bias_sigma)
         if z_meas is not None:
             graph.add(self._depth(k, z_meas, z_sigma))
         self._update(graph, values, stamps)
