@@ -63,6 +63,7 @@ def test_numbers_in_exponent_form_are_numbers(tmp_path):
     ("learned:\n  ratio_sigma_reference_variance: -1\n", "learned.ratio_sigma_reference_variance must be at least 0"),
     ("smoother:\n  body_velocity_sigma: [0.05, 0, 0.05]\n", "smoother.body_velocity_sigma must be three positive numbers"),
     ("smoother:\n  body_velocity_sigma: 0.05\n", "write a list of 3 values"),
+    ("smoother:\n  min_still_gyro_bias_sigma: 0\n", "min_still_gyro_bias_sigma must be positive"),
     ("frontend: [1, 2]\n", "expected a mapping"),
     ("frontend:\n  ransac_px: [1\n", "not valid YAML"),
 ])

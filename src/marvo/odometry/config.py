@@ -178,6 +178,10 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (0 < cfg.frontend.kf_min_interval_s <= cfg.frontend.kf_max_interval_s,
          "frontend.kf_min_interval_s must be positive and at most kf_max_interval_s"),
         (cfg.smoother.lag_s > 0, "smoother.lag_s must be positive"),
+        (min(cfg.smoother.prior_rot_sigma, cfg.smoother.prior_accel_bias_sigma, cfg.smoother.prior_gyro_bias_sigma,
+             cfg.smoother.min_still_gyro_bias_sigma, cfg.smoother.prior_gyro_bias_sigma_moving) > 0,
+         "smoother.prior_rot_sigma, prior_accel_bias_sigma, prior_gyro_bias_sigma, prior_gyro_bias_sigma_moving and "
+         "min_still_gyro_bias_sigma must be positive (a noise-free still window would otherwise hold its bias exactly)"),
         (cfg.loops.radius_m >= 0 and cfg.loops.max_candidates >= 0, "loops.radius_m and max_candidates must be >= 0"),
         (cfg.loops.rotation in ("yaw", "estimate", "measured"), "loops.rotation is 'yaw', 'estimate' or 'measured'"),
         (cfg.loops.max_structure_ratio >= 1.0, "loops.max_structure_ratio must be at least 1 (a factor either way)"),
