@@ -184,6 +184,34 @@ def test_candidates_are_near_in_space_far_in_time():
     assert {(i, j) for _, i, j in pairs} == {(0, 3), (1, 4)}
 
 
+def test_a_loop_candidate_whose_frame_cannot_be_read_is_skipped_and_logged(caplog):
+    """The loop search re-reads keyframe images; one that fails to read (a deleted or truncated PNG) drops that
+    candidate with a warning naming both frames, and the other candidates are still verified."""
+    from types import SimpleNamespace
+
+    from marvo.odometry.loop_closure import detect_loops
+
+    class Frames:
+        def __init__(self):
+            self.read = []
+
+        def image(self, frame):
+            self.read.append(frame)
+            if frame == 30:
+                raise OSError("cam0/data/30.png: truncated")
+            return np.zeros((H, W), np.uint8)
+
+    kf = SimpleNamespace(ids=[0, 1, 2, 3], times=[0.0, 5.0, 20.0, 25.0], frames=[0, 5, 20, 30], constraints=[])
+    T = np.stack([np.eye(4)] * 4)
+    T[1, 0, 3] = T[3, 0, 3] = 1.0  # 0 and 2 share a place, so do 1 and 3
+    frames = Frames()
+    with caplog.at_level("WARNING", logger="marvo.odometry"):
+        loops = detect_loops(frames, kf, T, [np.ones(4) / 2] * 4, get_matcher("orb"), K, LoopConfig(radius_m=0.5))
+    assert loops == []  # blank images verify nothing
+    assert 20 in frames.read  # the readable candidate (0, 2) was still tried
+    assert "frames 5 and 30 skipped: a frame could not be read" in caplog.text
+
+
 def test_a_candidate_whose_views_cannot_overlap_is_left_out():
     """Down-looking keyframes over a seabed 1.5 m below: 2.8 m apart their views share nothing (the lit 9C
     survey's false loops), 0.6 m apart they share most; the overlap follows the footprint, and the scene

@@ -378,7 +378,9 @@ def detect_loops(seq, kf, kf_T_cam: np.ndarray, thumbs: list, matcher, K: np.nda
         for score, i, j in sorted(candidate_pairs(kf_T_cam[:, :3, 3], times, thumbs, cfg, overlap), key=lambda c: (c[1], c[2])):
             try:
                 img_i, img_j = prepare(seq.image(kf.frames[i])), prepare(seq.image(kf.frames[j]))
-            except (MarvoError, OSError, ValueError):
+            except (MarvoError, OSError, ValueError) as err:
+                log.warning("loop candidate between frames %d and %d skipped: a frame could not be read (%s)",
+                            kf.frames[i], kf.frames[j], err)
                 continue
             found = verify_loop(img_i, img_j, kf_T_cam[i], kf_T_cam[j], matcher, K, cfg, lens=lens,
                                 path_m=float(flown[j] - flown[i]),
