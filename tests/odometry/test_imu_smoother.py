@@ -253,6 +253,27 @@ def test_the_yaw_the_images_measure_lets_the_smoother_find_the_gyros_yaw_bias(ya
         assert abs(_yaw_error_deg(sm, last)) > 1.0  # 2e-3 rad/s for 12 s: 1.4 deg
 
 
+def _follow_true_path(sm, imu, pose, t0, times, z, sigma_rot=1e-3, after=None):
+    """Add keyframes at ``times`` (the first after ``t0``) to ``sm``: the IMU between them, the constant depth
+    ``z``, and a visual constraint from the body path ``pose(t)``: its true rotation (``sigma_rot``) and
+    direction, or "still" where the body did not move. ``after(k)`` runs once keyframe k is in."""
+    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
+    for k, tk in enumerate(times, start=1):
+        tp = times[k - 2] if k > 1 else t0
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, tp, tk)
+        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
+        u = np.asarray(rel.translation())
+        # the body's own displacement: a turn in place moves the camera on its lever arm, and the images call it still
+        moving = np.linalg.norm(np.asarray(pose(tk).translation()) - np.asarray(pose(tp).translation())) > 1e-4
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(),
+                             u_ij=u / np.linalg.norm(u) if moving else np.array([0.0, 0.0, 1.0]), sigma_rot=sigma_rot,
+                             sigma_dir=1e-2, use_direction=moving, stationary=not moving)
+        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+        if after is not None:
+            after(k)
+
+
 def _constant_speed_leg(body_velocity_sigma, bias_x=0.02, speed=0.5, seconds=12.0, kf_dt=0.5):
     """A vehicle cruising straight and level at constant speed, its accelerometer reading ``bias_x`` m/s^2
     too much along the hull; vision gives rotation and direction only (no scale ratios), the pressure a
@@ -261,21 +282,12 @@ def _constant_speed_leg(body_velocity_sigma, bias_x=0.02, speed=0.5, seconds=12.
     t = np.arange(0.0, seconds + 0.1, 1.0 / rate)
     imu = np.column_stack([t * 1e9, np.zeros((len(t), 3)), np.tile([bias_x, 0.0, syn.GRAVITY], (len(t), 1))])
     pose = lambda ti: gtsam.Pose3(gtsam.Rot3(), np.array([speed * ti, 0.0, z]))  # noqa: E731
-    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
     sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3),
                           SmootherConfig(lag_s=3.0, body_velocity_sigma=body_velocity_sigma))
     sm.initialise(0, KeyframeEstimate(t=0.0, pose=pose(0.0), velocity=np.array([speed, 0.0, 0.0])), z_meas=z,
                   z_sigma=0.01, moving=True)
     times = np.arange(kf_dt, seconds + 1e-9, kf_dt)
-    for k, tk in enumerate(times, start=1):
-        tp = times[k - 2] if k > 1 else 0.0
-        pim = sm.new_preintegration()
-        preintegrate(pim, imu, tp, tk)
-        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
-        u = np.asarray(rel.translation())
-        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(), u_ij=u / np.linalg.norm(u),
-                             sigma_rot=1e-3, sigma_dir=1e-2)
-        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+    _follow_true_path(sm, imu, pose, 0.0, times, z)
     last = sm.estimates[len(times)]
     return abs(float(np.linalg.norm(last.velocity)) - speed), float(last.bias.accelerometer()[0])
 
@@ -308,16 +320,8 @@ def _still_then_turn_in_place(bias=np.array([0.02, -0.01, 0.0]), still=2.0, seco
     sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3), SmootherConfig())
     sm.initialise(0, KeyframeEstimate(t=still, pose=gtsam.Pose3(gtsam.Rot3(init.R_wb), np.array([0.0, 0.0, z]))),
                   z_meas=z, z_sigma=0.01)
-    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
     times = np.arange(still + kf_dt, still + seconds + 1e-9, kf_dt)
-    for k, tk in enumerate(times, start=1):
-        tp = times[k - 2] if k > 1 else still
-        pim = sm.new_preintegration()
-        preintegrate(pim, imu, tp, tk)
-        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
-        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(), u_ij=np.array([0.0, 0.0, 1.0]),
-                             sigma_rot=1e-3, sigma_dir=1e-2, use_direction=False, stationary=True)
-        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
+    _follow_true_path(sm, imu, pose, still, times, z)
     last = sm.estimates[len(times)]
     up = last.pose.rotation().matrix()[2] @ pose(times[-1]).rotation().matrix()[2]
     return float(np.arccos(np.clip(up, -1.0, 1.0))), np.asarray(last.bias.accelerometer())
@@ -374,22 +378,11 @@ def _push_off_gyro_bias_excursion(gyro_bias_sigma: bool, seed: int, bias=np.arra
     sm.initialise(0, KeyframeEstimate(t=t0, pose=gtsam.Pose3(gtsam.Rot3(init.R_wb), np.array([0.0, 0.0, z])),
                                       bias=gtsam.imuBias.ConstantBias(np.zeros(3), init.gyro_bias)),
                   z_meas=z, z_sigma=0.01, gyro_bias_sigma=init.gyro_bias_sigma if gyro_bias_sigma else None)
-    Tbs = gtsam.Pose3(syn.T_BS_DOWN)
     times = np.arange(t0 + kf_dt, end + 1e-9, kf_dt)
-    worst = 0.0
-    for k, tk in enumerate(times, start=1):
-        tp = times[k - 2] if k > 1 else t0
-        pim = sm.new_preintegration()
-        preintegrate(pim, imu, tp, tk)
-        rel = pose(tp).compose(Tbs).between(pose(tk).compose(Tbs))
-        u = np.asarray(rel.translation())
-        moving = np.linalg.norm(u) > 1e-4
-        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=rel.rotation().matrix(),
-                             u_ij=u / np.linalg.norm(u) if moving else np.array([0.0, 0.0, 1.0]), sigma_rot=0.05,
-                             sigma_dir=1e-2, use_direction=moving, stationary=not moving)
-        sm.add_keyframe(k, float(tk), pim, [c], z_meas=z, z_sigma=0.01)
-        worst = max(worst, float(np.abs(np.asarray(sm.estimates[k].bias.gyroscope()) - bias).max()))
-    return worst
+    errors = []  # each keyframe's gyro-bias error as the online smoother has it when the keyframe is added
+    _follow_true_path(sm, imu, pose, t0, times, z, sigma_rot=0.05,
+                      after=lambda k: errors.append(np.abs(np.asarray(sm.estimates[k].bias.gyroscope()) - bias).max()))
+    return float(max(errors))
 
 
 def test_the_still_windows_gyro_bias_holds_through_the_push_off():
