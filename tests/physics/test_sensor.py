@@ -12,6 +12,27 @@ def test_srgb_known_values_and_round_trip():
     np.testing.assert_allclose(linear_to_srgb(srgb_to_linear(x)), x, atol=1e-12)
 
 
+def test_float32_encoding_matches_the_standards_power_law():
+    """The float32 path (exp of the log, for speed) against IEC 61966-2-1 evaluated in float64."""
+    x = np.concatenate([np.linspace(0, 1, 100001), np.geomspace(1e-6, 1, 1001)]).astype(np.float32)
+    x64 = x.astype(np.float64)
+    reference = np.where(x64 <= 0.0031308, 12.92 * x64, 1.055 * x64 ** (1 / 2.4) - 0.055)
+    out = linear_to_srgb(x)
+    assert out.dtype == np.float32
+    np.testing.assert_allclose(out, reference, rtol=5e-7, atol=1e-7)
+
+
+def test_noise_drawn_ahead_gives_the_same_frame_and_a_wrong_shape_is_refused():
+    from marvo.errors import MarvoError
+
+    frame = np.random.default_rng(5).random((30, 40, 3), dtype=np.float32)
+    inline = add_sensor_noise(frame, np.random.default_rng(9))
+    ahead = np.random.default_rng(9).standard_normal(frame.shape, dtype=np.float32)
+    np.testing.assert_array_equal(add_sensor_noise(frame, None, normals=ahead), inline)
+    with pytest.raises(MarvoError, match="do not match"):
+        add_sensor_noise(frame, None, normals=ahead[:, :20])
+
+
 def test_noise_is_unbiased_with_the_documented_variance():
     level = 0.3
     flat = np.full((200, 200, 3), level)

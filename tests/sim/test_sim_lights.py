@@ -90,6 +90,38 @@ def test_lamps_light_the_seabed_and_the_water_in_front_of_it(scene):
     assert (haze > 0).all() and haze[0, 1] > haze[1, 1]
 
 
+def test_lit_haze_table_matches_a_fine_quadrature_of_the_single_scattering_integral():
+    """``volume_backscatter`` (a running integral on 64 log-spaced ranges, read between them; 0.003-0.15 % off) against the
+    module's integral evaluated directly with 200000 midpoints per ray: pi beta_B sum over lamps of
+    P cos^m / d^2 exp(-beta_D(d) d) HG(angle) exp(-beta_D(s) s) ds from S_MIN to the hit."""
+    from marvo.sim.lights import HG_G, S_MIN
+
+    water = sample_water(np.random.default_rng(2), "7C", nominal_range_m=None)
+    lamps = light_rig("pair", 20.0)
+    rays = np.array([[-0.3, 0.1, 1.0], [0.0, 0.0, 1.0], [0.4, -0.3, 1.0]])
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    ranges = np.array([0.7, 1.5, 3.3])
+    got = volume_backscatter(lamps, rays, ranges, water)
+    for ray, r, value in zip(rays, ranges, got):
+        edges = np.linspace(S_MIN, r, 200001)
+        s = 0.5 * (edges[1:] + edges[:-1])
+        total = np.zeros(3)
+        for lamp in lamps:
+            v = s[:, None] * ray - np.asarray(lamp.position)
+            d = np.linalg.norm(v, axis=1)
+            cos_beam = np.clip(v @ lamp.axis / d, 0, None)
+            cos_angle = -(v @ ray) / d
+            hg = (1 - HG_G**2) / (4 * np.pi * (1 + HG_G**2 - 2 * HG_G * cos_angle) ** 1.5)
+            light = lamp.power * cos_beam**lamp.exponent / d**2 * hg
+            paths = np.exp(-water.beta_D(d) * d[:, None]) * np.exp(-water.beta_D(s) * s[:, None])
+            total += (light[:, None] * paths).sum(0) * (edges[1] - edges[0])
+        expected = np.pi * water.beta_B * total
+        np.testing.assert_allclose(value, expected, rtol=0.005)  # the 24 samples up to the hit it replaced: 0.9-1.5 % off
+    # a hit nearer than the first sample has no haze in front of it; open water reads the far end
+    near_and_open = volume_backscatter(lamps, rays[:2], np.array([0.01, np.inf]), water)
+    assert (near_and_open[0] == 0).all() and (near_and_open[1] > got[1]).all()
+
+
 @pytest.mark.parametrize("lamp, message", [
     (Lamp((0, 0, 0), (0, 0, -1.0)), "points away from the field of view"),
 ])

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from marvo.errors import MarvoError
+
 #: Electrons at full scale (signal 1.0): shot-noise std is sqrt(x / FULL_WELL_E), 0.011 at x = 0.5
 #: (2.9 codes of 8 bits), a small-pixel machine-vision sensor at base gain.
 FULL_WELL_E = 4000.0
@@ -46,7 +48,9 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
         # the clamp inside the power keeps its gradient finite at 0 (that branch is not taken there)
         return torch.where(x <= 0.0031308, 12.92 * x, 1.055 * x.clamp(min=0.0031308) ** (1.0 / 2.4) - 0.055)
     x = np.clip(_float(x), 0.0, 1.0)
-    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * x ** (1.0 / 2.4) - 0.055).astype(x.dtype, copy=False)
+    # the power as exp(log(x) / 2.4): twice as fast as numpy's float32 power, within a few ulp of it
+    power = np.exp(np.log(np.maximum(x, 0.0031308)) * (1.0 / 2.4))
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * power - 0.055).astype(x.dtype, copy=False)
 
 
 def exposure_gain(expected_linear: np.ndarray, brightest_linear: np.ndarray | None = None,
@@ -70,16 +74,23 @@ def add_sensor_noise(
     noise_rng: np.random.Generator,
     full_well_e: float = FULL_WELL_E,
     read_noise: float = READ_NOISE,
+    normals: np.ndarray | None = None,
 ) -> np.ndarray:
     """Shot plus read noise on a linear image in [0, 1], clipped to [0, 1].
 
     The Poisson-Gaussian model in its heteroscedastic Gaussian form (Foi et al. 2008): variance
     ``x / full_well_e + read_noise^2``. It matches Poisson shot noise above ~20 electrons (x > 0.005)
-    and is four times cheaper to draw than ``Generator.poisson`` on a 640x480 frame.
+    and is four times cheaper to draw than ``Generator.poisson`` on a 640x480 frame. ``normals``: the
+    standard normal draws of the image's shape, when the caller drew them ahead (``noise_rng`` is then not
+    used); the same call on ``noise_rng`` gives the same frame.
     """
     signal = np.clip(_float(linear), 0.0, 1.0)
     std = np.sqrt(signal / full_well_e + read_noise**2)
-    noisy = signal + std * noise_rng.standard_normal(signal.shape, dtype=signal.dtype)
+    if normals is None:
+        normals = noise_rng.standard_normal(signal.shape, dtype=signal.dtype)
+    elif normals.shape != signal.shape:
+        raise MarvoError(f"add_sensor_noise: normals {normals.shape} do not match the image {signal.shape}")
+    noisy = signal + std * normals.astype(signal.dtype, copy=False)
     return np.clip(noisy, 0.0, 1.0)
 
 

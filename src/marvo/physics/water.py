@@ -131,10 +131,14 @@ class WaterParams:
     def beta_D(self, rng: np.ndarray | float) -> np.ndarray:
         """Direct-signal attenuation (1/m) at range ``rng`` (metres, any shape ``S``) -> ``S + (3,)``."""
         z = np.asarray(rng)
-        z = (z if z.dtype == np.float32 else z.astype(np.float64))[..., None]  # float32 in, float32 out
+        z = z if z.dtype == np.float32 else z.astype(np.float64)  # float32 in, float32 out
         a, b, c, d = self.beta_D_coeffs.astype(z.dtype).T
-        second = c if not d.any() else c * np.exp(d * z)  # d = 0 as drawn: skip a needless exp
-        return a * np.exp(b * z) + second
+        out = np.empty(z.shape + (3,), z.dtype)
+        # channel by channel on the range's own shape: a broadcast over a trailing axis of 3 is ~5x slower
+        for k in range(3):
+            second = c[k] if d[k] == 0 else c[k] * np.exp(d[k] * z)  # d = 0 as drawn: skip a needless exp
+            out[..., k] = a[k] * np.exp(b[k] * z) + second
+        return out
 
     def effective_beta(self, rng: np.ndarray | float) -> np.ndarray:
         """The per-pixel ``beta`` of the simplified model (Eq. 6), the L_phys target: ``S + (3,)``.
@@ -254,7 +258,9 @@ def render_underwater(
     beta = water.beta_D(rng_m)
     underwater = revised_formation(linear, rng_m, beta, *per_channel)
     if lit is not None:
-        t = np.exp(-beta * rng_m[..., None])
+        t = np.empty_like(beta)
+        for k in range(3):  # per channel: faster than broadcasting the range over a trailing axis of 3
+            t[..., k] = np.exp(-beta[..., k] * rng_m)
         underwater = underwater + np.asarray(lit["direct"], np.float32) * t + np.asarray(lit["backscatter"], np.float32)
     underwater = np.clip(underwater, 0.0, 1.0)
     if noise_rng is not None:

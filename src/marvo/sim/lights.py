@@ -17,9 +17,15 @@ The model is single scattering without shadows, the decomposition of Jaffe-McGla
   ``g = 0.924`` (Petzold's average particle phase function: C. D. Mobley, "Light and Water", 1994) at
   the angle between the light's travel and the way back to the camera, then attenuated by
   ``exp(-beta_D(s) s)``: ``B_lamp = pi * int_0^r beta_B p(theta) E(s) exp(-beta_D(s) s) ds`` (the ``pi``
-  puts volume radiance in the units of the Lambertian ``rho * E``). The integral uses ``SAMPLES`` points
-  log-spaced from ``S_MIN`` to the hit (open water: the renderer's ``MAX_RANGE_M``), on a grid ``BACKSCATTER_STEP``
-  times coarser than the image (the lit haze is smooth), upsampled bilinearly.
+  puts volume radiance in the units of the Lambertian ``rho * E``). Along a ray fixed to the camera the
+  integrand depends only on the lamps, the water and ``s``, not on where the ray ends: ``HazeTable`` holds
+  its running integral (trapezoids on ``SAMPLES`` points log-spaced from ``S_MIN`` to the renderer's
+  ``MAX_RANGE_M``) once per camera, rig and water, and a frame reads it at each ray's hit (open water:
+  ``MAX_RANGE_M``), on a grid ``BACKSCATTER_STEP`` times coarser than the image (the lit haze is smooth),
+  upsampled bilinearly.
+
+The per-point work is written channel by channel on 1-D arrays: numpy's broadcasts over a trailing axis of
+3 (``(N, 1) * (3,)``, ``.sum(axis=1)``) run about ten times slower than the same arithmetic on columns.
 """
 from __future__ import annotations
 
@@ -32,8 +38,9 @@ from marvo.sim.render import MAX_RANGE_M
 
 #: Henyey-Greenstein asymmetry of ocean particles (Petzold's average phase function)
 HG_G = 0.924
-#: the backscatter integral: samples per ray, first sample (m) and the image grid it is computed on
-SAMPLES = 24
+#: the backscatter integral: samples per ray (from S_MIN to MAX_RANGE_M, spaced 10 % apart), first sample (m)
+#: and the image grid it is computed on
+SAMPLES = 64
 S_MIN = 0.05
 BACKSCATTER_STEP = 8
 
@@ -94,9 +101,13 @@ def check_rig(lamps: tuple[Lamp, ...]) -> None:
 def _attenuation(water, dist: np.ndarray) -> np.ndarray:
     """``exp(-beta_D(d) d)`` per channel, ``dist`` any shape -> shape + (3,); 1 without water."""
     if water is None:
-        return np.ones(dist.shape + (3,), np.float32)
+        return np.ones(np.shape(dist) + (3,), np.float32)
     d = np.asarray(dist, np.float32)
-    return np.exp(-water.beta_D(d) * d[..., None]).astype(np.float32)
+    beta = water.beta_D(d)
+    out = np.empty(d.shape + (3,), np.float32)
+    for k in range(3):
+        out[..., k] = np.exp(-beta[..., k] * d)
+    return out
 
 
 def _beam(lamp: Lamp, to_point: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -105,17 +116,28 @@ def _beam(lamp: Lamp, to_point: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return np.maximum(cos_t, 0.0) ** np.float32(lamp.exponent)
 
 
+def _columns(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    a = np.asarray(a, np.float32)
+    return a[..., 0], a[..., 1], a[..., 2]
+
+
 def irradiance(lamps: tuple[Lamp, ...], points: np.ndarray, normals: np.ndarray, water=None) -> np.ndarray:
     """Irradiance ``(N, 3)`` the lamps give at surface points ``points (N, 3)`` with unit ``normals (N, 3)``,
     both in the camera frame, through ``water`` (a ``WaterParams``, or None for air)."""
-    points = np.asarray(points, np.float32)
-    total = np.zeros(points.shape, np.float32)
+    px, py, pz = _columns(points)
+    nx, ny, nz = _columns(normals)
+    total = np.zeros(px.shape + (3,), np.float32)
     for lamp in lamps:
-        v = points - np.asarray(lamp.position, np.float32)
-        d = np.maximum(np.linalg.norm(v, axis=1), 1e-3)
-        incidence = np.maximum(-(v * normals).sum(1) / d, 0.0)
-        e = np.float32(lamp.power) * _beam(lamp, v, d) * incidence / (d * d)
-        total += e[:, None] * _attenuation(water, d)
+        lx, ly, lz = np.asarray(lamp.position, np.float32)
+        vx, vy, vz = px - lx, py - ly, pz - lz
+        d = np.maximum(np.sqrt(vx * vx + vy * vy + vz * vz), np.float32(1e-3))
+        incidence = np.maximum(-(vx * nx + vy * ny + vz * nz) / d, 0.0)
+        ax, ay, az = lamp.axis.astype(np.float32)
+        beam = np.maximum((vx * ax + vy * ay + vz * az) / d, 0.0) ** np.float32(lamp.exponent)
+        e = np.float32(lamp.power) * beam * incidence / (d * d)
+        t = _attenuation(water, d)
+        for k in range(3):
+            total[:, k] += e * t[:, k]
     return total
 
 
@@ -124,29 +146,53 @@ def _hg(cos_theta: np.ndarray, g: float = HG_G) -> np.ndarray:
     return (1 - g * g) / (4 * np.pi * (1 + g * g - 2 * g * cos_theta) ** 1.5)
 
 
+class HazeTable:
+    """The lit water's radiance along fixed unit camera rays ``rays (N, 3)`` as a function of the range at
+    which each ray ends: the running integral of the module docstring's ``B_lamp`` from ``S_MIN`` to each of
+    ``SAMPLES`` log-spaced ranges up to ``MAX_RANGE_M`` (trapezoids), read at a range by linear interpolation
+    between its two neighbours (``at``). Built once per camera, rig and water; a frame costs a gather."""
+
+    def __init__(self, lamps: tuple[Lamp, ...], rays: np.ndarray, water):
+        rays = np.asarray(rays, np.float32)
+        self.s = (S_MIN * (MAX_RANGE_M / S_MIN) ** np.linspace(0.0, 1.0, SAMPLES)).astype(np.float32)  # (S,)
+        self.cumulative = np.zeros((len(rays), SAMPLES, 3), np.float32)
+        if not lamps or water is None:
+            return
+        s = self.s
+        beta_B = np.asarray(water.beta_B, np.float32)
+        back = _attenuation(water, s)  # (S, 3), the camera path
+        f = np.zeros((len(rays), SAMPLES, 3), np.float32)
+        rx, ry, rz = (c[:, None] for c in _columns(rays))
+        for lamp in lamps:
+            lx, ly, lz = np.asarray(lamp.position, np.float32)
+            vx, vy, vz = s * rx - lx, s * ry - ly, s * rz - lz  # (N, S) sample points from the lamp
+            d = np.maximum(np.sqrt(vx * vx + vy * vy + vz * vz), np.float32(1e-3))
+            ax, ay, az = lamp.axis.astype(np.float32)
+            beam = np.maximum((vx * ax + vy * ay + vz * az) / d, 0.0) ** np.float32(lamp.exponent)
+            # scattering angle: light travels along v / d, the scattered light goes back along -ray
+            phase = _hg(-(vx * rx + vy * ry + vz * rz) / d).astype(np.float32)
+            e = np.float32(lamp.power) * beam * phase / (d * d)
+            t = _attenuation(water, d)
+            for k in range(3):
+                f[..., k] += e * t[..., k] * back[:, k]
+        f *= np.float32(np.pi) * beta_B
+        steps = 0.5 * (f[:, 1:] + f[:, :-1]) * np.diff(s)[None, :, None]
+        self.cumulative[:, 1:] = np.cumsum(steps, axis=1)
+
+    def at(self, ranges: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` radiance of the lit water in front of hits at ``ranges (N,)`` metres (inf or nan: open
+        water, read at ``MAX_RANGE_M``; under ``S_MIN``: none)."""
+        r = np.asarray(ranges, np.float32)
+        r = np.minimum(np.where(np.isfinite(r) & (r > 0), r, MAX_RANGE_M), MAX_RANGE_M)
+        j = np.clip(np.searchsorted(self.s, r) - 1, 0, SAMPLES - 2)
+        w = np.clip((r - self.s[j]) / (self.s[j + 1] - self.s[j]), 0.0, 1.0)[:, None]
+        rows = np.arange(len(r))
+        lo, hi = self.cumulative[rows, j], self.cumulative[rows, j + 1]
+        return np.where((r >= S_MIN)[:, None], lo + w * (hi - lo), 0.0).astype(np.float32)
+
+
 def volume_backscatter(lamps: tuple[Lamp, ...], rays: np.ndarray, ranges: np.ndarray, water) -> np.ndarray:
     """The lit water's radiance ``(N, 3)`` along unit camera rays ``rays (N, 3)`` up to ``ranges (N,)``
-    metres (the hit's range; inf or nan for open water), single scattering (module docstring)."""
-    rays = np.asarray(rays, np.float32)
-    r = np.where(np.isfinite(ranges) & (ranges > 0), ranges, MAX_RANGE_M).astype(np.float32)
-    r = np.minimum(r, MAX_RANGE_M)
-    if not lamps or water is None:
-        return np.zeros(rays.shape, np.float32)
-    # log-spaced samples from S_MIN to each ray's end, trapezoid weights
-    u = np.linspace(0.0, 1.0, SAMPLES, dtype=np.float32)
-    s = S_MIN * (np.maximum(r, S_MIN * 1.01)[:, None] / S_MIN) ** u[None, :]  # (N, S)
-    ds = np.gradient(s, axis=1)
-    out = np.zeros(rays.shape, np.float32)
-    beta_B = np.asarray(water.beta_B, np.float32)
-    back = _attenuation(water, s)  # (N, S, 3) camera path
-    for lamp in lamps:
-        x = s[..., None] * rays[:, None, :]  # (N, S, 3) sample points
-        v = x - np.asarray(lamp.position, np.float32)
-        d = np.maximum(np.linalg.norm(v, axis=2), 1e-3)
-        e = np.float32(lamp.power) * _beam(lamp, v.reshape(-1, 3), d.ravel()).reshape(d.shape) / (d * d)
-        # scattering angle: light travels along v / d, the scattered light goes back along -ray
-        cos_theta = -(v * rays[:, None, :]).sum(2) / d
-        phase = _hg(cos_theta).astype(np.float32)
-        integrand = (e * phase * ds)[..., None] * _attenuation(water, d) * back
-        out += np.pi * beta_B * integrand.sum(1)
-    return out
+    metres (the hit's range; inf or nan for open water), single scattering (module docstring). A renderer
+    that sees the same rays frame after frame keeps the ``HazeTable`` instead."""
+    return HazeTable(lamps, rays, water).at(ranges)

@@ -110,8 +110,13 @@ def march(ground: HeightGround, rays: RayBundle, t0: np.ndarray, t1: np.ndarray)
     inside = f <= 0  # the ray starts at or below the ground: the hit is its start
     result[inside] = t[inside]
     live = np.flatnonzero(~inside & (t < t1))
-    r, t, f, t_end = rays.take(live), t[live], f[live], t1[live]
-    horizontal, reach, floor_step = horizontal[live], reach[live], floor_step[live]
+    r, t_end = rays, t1
+    if live.size < n:
+        r, t, f, t_end = rays.take(live), t[live], f[live], t1[live]
+        horizontal, reach, floor_step = horizontal[live], reach[live], floor_step[live]
+    # the rays of `live` still marching; while most are, the stopped ones are masked, not copied out
+    # (a step costs less than compacting nine arrays), and their steps are ignored
+    active = None
     while live.size:
         slope = ground.local_slope(r.o[0] + t * r.dx, r.o[1] + t * r.dy)
         tn = f / np.maximum(slope * horizontal - r.dz, 1e-6)
@@ -121,18 +126,26 @@ def march(ground: HeightGround, rays: RayBundle, t0: np.ndarray, t1: np.ndarray)
         np.minimum(tn, t_end, out=tn)
         fn = r.gap(ground, tn)
         crossed = fn <= 0
+        keep = tn < t_end
+        if active is not None:
+            crossed &= active
+            keep &= active
         if crossed.any():
             ids = live[crossed]
             lo[ids], hi[ids], flo[ids], fhi[ids] = t[crossed], tn[crossed], f[crossed], fn[crossed]
             found[ids] = True
-        keep = ~crossed & (tn < t_end)
-        if keep.all():
-            t, f = tn, fn
+        keep &= ~crossed
+        going = int(np.count_nonzero(keep))
+        if going > keep.size // 2:
+            t, f, active = tn, fn, (None if going == keep.size else keep)
             continue
         live = live[keep]
         r, t, f, t_end = r.take(keep), tn[keep], fn[keep], t_end[keep]
         horizontal, reach, floor_step = horizontal[keep], reach[keep], floor_step[keep]
+        active = None
     ids = np.flatnonzero(found)
+    if ids.size == n:  # every ray found the ground: refine the brackets as they are (refine may change them)
+        return refine(ground, rays, lo, hi, flo, fhi)
     if ids.size:
         result[ids] = refine(ground, rays.take(ids), lo[ids], hi[ids], flo[ids], fhi[ids])
     return result
@@ -154,9 +167,18 @@ def march_parallel(ground: HeightGround, rays: RayBundle, t0: np.ndarray, t1: np
 
 @functools.lru_cache(maxsize=1)
 def _pool(pid: int) -> concurrent.futures.ThreadPoolExecutor:
-    """The ray-casting threads of process ``pid``: a forked child (a DataLoader worker) inherits the
+    """The renderer's threads in process ``pid``: a forked child (a DataLoader worker) inherits the
     parent's pool object but not its threads, so it must make its own or its work would never run."""
     return concurrent.futures.ThreadPoolExecutor(max_workers=THREADS, thread_name_prefix="marvo-raycast")
+
+
+def submit(fn, *args) -> concurrent.futures.Future:
+    """Run ``fn(*args)`` in one of the renderer's threads (inline when there is one thread)."""
+    if THREADS < 2:
+        done: concurrent.futures.Future = concurrent.futures.Future()
+        done.set_result(fn(*args))
+        return done
+    return _pool(os.getpid()).submit(fn, *args)
 
 
 def refine(ground: HeightGround, rays: RayBundle, lo, hi, flo, fhi) -> np.ndarray:

@@ -20,7 +20,7 @@ import functools
 import numpy as np
 
 from marvo.errors import MarvoError
-from marvo.sim.raycast import HeightGround, RayBundle, march, march_parallel, slab_interval
+from marvo.sim.raycast import HeightGround, RayBundle, march, march_parallel, slab_interval, submit
 from marvo.sim.scene import GroundWindow, Seafloor
 from marvo.sim.texture import detail_multiplier, remap_points
 
@@ -114,25 +114,40 @@ def cast_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, heig
     start = np.repeat(np.repeat(nearest, b, axis=0), b, axis=1)[:height, :width].ravel()
     seen = np.flatnonzero(np.isfinite(start))
     xn, yn, norm = _camera_grid(*intr, 1)
-    d = _world_rays(R, xn[seen], yn[seen])
-    t0, t1 = slab_interval(origin[2], d[:, 2], norm[seen], window.hmin, window.hmax, max_range)
+    n = width * height
+
+    def some(a: np.ndarray, ids: np.ndarray) -> np.ndarray:  # a[ids], without the copy when ids is everything
+        return a if ids.size == a.shape[0] else a[ids]
+
+    d = _world_rays(R, some(xn, seen), some(yn, seen))
+    t0, t1 = slab_interval(origin[2], d[:, 2], some(norm, seen), window.hmin, window.hmax, max_range)
     # start in front of the nearest coarse hit by what ground at 45 degrees could rise over the spacing
     # of coarse rays (b pixels), plus 2 cm: features that steep and narrower than b pixels are the only
     # ones this can miss (objects here are wider: beams >= 10 cm, links >= 14 cm)
-    lateral = 2.0 * b * start[seen] / min(K[0, 0], K[1, 1])
-    t_begin = np.maximum(t0, start[seen] - 0.02 - lateral / np.maximum(-d[:, 2], 0.2))
-    todo = t_begin < t1
-    seen, d, t_begin, t1 = seen[todo], d[todo], t_begin[todo], t1[todo]
+    start_seen = some(start, seen)
+    lateral = 2.0 * b * start_seen / min(K[0, 0], K[1, 1])
+    t_begin = np.maximum(t0, start_seen - 0.02 - lateral / np.maximum(-d[:, 2], 0.2))
+    todo = np.flatnonzero(t_begin < t1)
+    seen, d, t_begin, t1 = some(seen, todo), some(d, todo), some(t_begin, todo), some(t1, todo)
     t_hit = march_parallel(ground, RayBundle(origin, d), t_begin, t1)
-    ok = np.isfinite(t_hit)
-    hit, t_hit, d = seen[ok], t_hit[ok], d[ok]
-    depth = np.full(width * height, np.nan, np.float32)
-    depth[hit] = t_hit
-    rng_m = np.full(width * height, np.nan, np.float32)
-    rng_m[hit] = t_hit * norm[hit]
-    water_range = background_ranges(origin[2], _world_rays(R, xn, yn)[:, 2], norm, float(np.median(window.height)),
-                                    max_range)
-    water_range[hit] = rng_m[hit]
+    ok = np.flatnonzero(np.isfinite(t_hit))
+    hit, t_hit, d = some(seen, ok), some(t_hit, ok), some(d, ok)
+    if hit.size == n:  # every pixel sees ground (a down view)
+        depth = t_hit.astype(np.float32)
+        rng_m = depth * norm
+        water_range = rng_m.copy()
+    else:
+        depth = np.full(n, np.nan, np.float32)
+        depth[hit] = t_hit
+        rng_m = np.full(n, np.nan, np.float32)
+        rng_m[hit] = t_hit * norm[hit]
+        miss = np.ones(n, bool)
+        miss[hit] = False
+        water_range = rng_m.copy()
+        R32 = R.astype(np.float32)
+        ray_dz = R32[2, 0] * xn[miss] + R32[2, 1] * yn[miss] + R32[2, 2]  # as _world_rays
+        water_range[miss] = background_ranges(origin[2], ray_dz, norm[miss],
+                                              float(np.median(window.height)), max_range)
     return {"depth": depth.reshape(height, width), "range": rng_m.reshape(height, width),
             "water_range": water_range.reshape(height, width), "hit": hit,
             "hit_x": (origin[0] + t_hit * d[:, 0]).astype(np.float32),
@@ -159,15 +174,13 @@ def background_ranges(z0: float, ray_dz: np.ndarray, ray_norm: np.ndarray, seabe
 
 def shade(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float) -> np.ndarray:
     """Linear in-air radiance ``(N, 3)`` of ground points (window coordinates): albedo x detail x light."""
-    albedo, light, _ = shade_parts(window, x, y, footprint_m)
+    albedo, light = shade_parts(window, x, y, footprint_m)
     return np.clip(albedo * light[:, None], 0.0, 1.0)
 
 
-def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float,
-                sun_factor: np.ndarray | None = None):
-    """The parts of ``shade``: albedo x detail ``(N, 3)``, the daylight shading ``(N,)`` and the unit
-    surface normals ``(N, 3)`` in world coordinates (z up). ``sun_factor (N,)`` multiplies the sun's
-    directional share of the daylight (caustics, ``sim.caustics``); the sky's diffuse share carries none."""
+def height_gradient(window: GroundWindow, x: np.ndarray, y: np.ndarray):
+    """The bilinear heightfield's gradient ``hx, hy (N,)`` at ground points (window coordinates) and
+    ``inv = 1 / |(-hx, -hy, 1)|``: the unit surface normal (world, z up) is ``(-hx, -hy, 1) * inv``."""
     ground = HeightGround(window)
     idx, fx, fy = ground.corners(x, y)
     nx = ground.nx
@@ -175,20 +188,29 @@ def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m:
     a, b, c, d = f[idx], f[idx + 1], f[idx + nx], f[idx + nx + 1]
     hx = ((b - a) * (1 - fy) + (d - c) * fy) * ground.inv_res
     hy = ((c - a) * (1 - fx) + (d - b) * fx) * ground.inv_res
-    inv = 1.0 / np.sqrt(hx * hx + hy * hy + 1.0)
+    return hx, hy, 1.0 / np.sqrt(hx * hx + hy * hy + 1.0)
+
+
+def shade_parts(window: GroundWindow, x: np.ndarray, y: np.ndarray, footprint_m: float,
+                sun_factor: np.ndarray | None = None, gradient: tuple | None = None):
+    """The parts of ``shade``: albedo x detail ``(N, 3)`` and the daylight shading ``(N,)`` (the surface
+    normals are ``height_gradient``'s). ``sun_factor (N,)`` multiplies the sun's directional share of the
+    daylight (caustics, ``sim.caustics``); the sky's diffuse share carries none. ``gradient``:
+    ``height_gradient`` at the points, when the caller has it."""
+    hx, hy, inv = height_gradient(window, x, y) if gradient is None else gradient
     nz = inv
     lambert = np.maximum((-hx * _SUN[0] - hy * _SUN[1] + _SUN[2]) * inv, 0.0) / _SUN[2]
     if sun_factor is not None:
         lambert = lambert * sun_factor
     light = _SKY_SHARE * 0.5 * (1.0 + nz) + (1.0 - _SKY_SHARE) * lambert
 
-    gx, gy = x * ground.inv_res, y * ground.inv_res
+    inv_res = np.float32(1.0 / window.resolution)
+    gx, gy = x * inv_res, y * inv_res
     albedo = remap_points(window.albedo, gx, gy).astype(np.float32) * np.float32(1.0 / 255.0)
     # layer weights vary over metres: the nearest grid sample is enough
     weights = remap_points(window.weights, gx, gy, nearest=True).astype(np.float32) * np.float32(1.0 / 255.0)
     detail = detail_multiplier(weights, x, y, footprint_m, origin=(window.x0, window.y0))
-    normals = np.stack([-hx * inv, -hy * inv, inv], axis=1).astype(np.float32)
-    return albedo * detail[:, None], light.astype(np.float32), normals
+    return albedo * detail[:, None], light.astype(np.float32)
 
 
 def render_view(scene: Seafloor, T_wc: np.ndarray, K: np.ndarray, width: int, height: int, water=None,
@@ -272,54 +294,98 @@ def _frame_effects(geo, T_wc, K, water, lamps, time_s, snow, exposure_s, pose_at
     return apply
 
 
+#: ``sim.lights.HazeTable`` s of the lit haze's coarse ray grid, by camera, rig and water (see ``_haze_table``)
+_HAZE_TABLES: dict = {}
+
+
+def _haze_table(K: np.ndarray, width: int, height: int, lamps: tuple, water):
+    """The lit haze's ``HazeTable`` on the rays of the ``BACKSCATTER_STEP`` grid, kept between frames: the rays
+    and the lamps are fixed to the camera, and a dive keeps its water (auto-exposure changes only the gain,
+    applied after). The last few tables are kept."""
+    from marvo.sim.lights import BACKSCATTER_STEP, HazeTable
+
+    intr = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
+    key = (intr, lamps, np.asarray(water.beta_D_coeffs, np.float64).tobytes(),
+           np.asarray(water.beta_B, np.float64).tobytes())
+    table = _HAZE_TABLES.get(key)
+    if table is None:
+        cx, cy, cnorm = _camera_grid(*intr, BACKSCATTER_STEP)
+        rays = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
+        while len(_HAZE_TABLES) >= 4:
+            _HAZE_TABLES.pop(next(iter(_HAZE_TABLES)))
+        table = _HAZE_TABLES[key] = HazeTable(lamps, rays, water)
+    return table
+
+
 def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tuple, time_s: float = 0.0,
               caustics=None, post=None, scatter=None, sensor_gain: float = 1.0) -> dict:
     """``render_view`` with vehicle lights (``marvo.sim.lights``), caustics or snow: the fields that invert."""
-    from marvo.sim.lights import BACKSCATTER_STEP, irradiance, volume_backscatter
+    from marvo.sim.lights import BACKSCATTER_STEP, irradiance
 
     height, width = geo["depth"].shape
     hit = geo["hit"]
     n = width * height
-    albedo, daylight = np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
-    lamp_e = np.zeros((n, 3), np.float32)
     xn, yn, _ = _camera_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), width, height, 1)
     gain = np.float32(1.0 if water is None else water.exposure)
+
+    def image(at_hits: np.ndarray | None, channels: tuple = (3,)) -> np.ndarray:  # per-hit values -> every pixel
+        if at_hits is not None and hit.size == n:
+            return at_hits
+        out = np.zeros((n,) + channels, np.float32)
+        if at_hits is not None:
+            out[hit] = at_hits
+        return out
+
+    a = light = e = None
     if hit.size:
         footprint = float(np.median(geo["range"].ravel()[hit])) / float(np.asarray(K)[0, 0])
         window = geo["window"]
         sun = None if caustics is None else caustics.factor(geo["hit_x"] + window.x0, geo["hit_y"] + window.y0,
                                                             geo["hit_z"], time_s)
-        a, light, normals_w = shade_parts(window, geo["hit_x"], geo["hit_y"], footprint, sun_factor=sun)
-        albedo[hit], daylight[hit] = a, light
+        gradient = height_gradient(window, geo["hit_x"], geo["hit_y"])
+        lit = None
         if lamps:
-            depth = geo["depth"].ravel()[hit]
-            points = np.stack([xn[hit] * depth, yn[hit] * depth, depth], axis=1)
-            normals_c = normals_w @ np.asarray(T_wc, np.float32)[:3, :3]  # R^T n, row-wise
-            lamp_e[hit] = irradiance(lamps, points, normals_c, water)
+            def lamp_light():
+                hx, hy, inv = gradient
+                depth = geo["depth"].ravel()[hit]
+                xh, yh = (xn, yn) if hit.size == n else (xn[hit], yn[hit])
+                R = np.asarray(T_wc, np.float32)[:3, :3]
+                # R^T n row-wise, by columns (a BLAS product stalls on a shared CPU), n = (-hx, -hy, 1) inv
+                normals_c = np.stack([(R[2, k] - hx * R[0, k] - hy * R[1, k]) * inv for k in range(3)], axis=1)
+                return irradiance(lamps, np.stack([xh * depth, yh * depth, depth], axis=1), normals_c, water)
+
+            lit = submit(lamp_light)  # in another thread, while the texture is looked up
+        a, light = shade_parts(window, geo["hit_x"], geo["hit_y"], footprint, sun_factor=sun, gradient=gradient)
+        e = None if lit is None else lit.result()
+    albedo, daylight, lamp_e = image(a), image(light, ()), image(e)
     haze = np.zeros((height, width, 3), np.float32)
-    if lamps:
+    if lamps and water is not None:
         # the lit haze on a coarser grid (it is smooth), bilinearly up to the image
         import cv2
 
         step = BACKSCATTER_STEP
-        cx, cy, cnorm = _camera_grid(float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), width, height, step)
         h_c, w_c = -(-height // step), -(-width // step)
         rng_c = geo["range"][step // 2::step, step // 2::step]
         rng_c = np.pad(rng_c, ((0, h_c - rng_c.shape[0]), (0, w_c - rng_c.shape[1])), mode="edge").ravel()
-        rays_c = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
-        haze_c = volume_backscatter(lamps, rays_c, rng_c, water).reshape(h_c, w_c, 3)
+        haze_c = _haze_table(K, width, height, lamps, water).at(rng_c).reshape(h_c, w_c, 3)
         haze = cv2.resize(haze_c, (w_c * step, h_c * step), interpolation=cv2.INTER_LINEAR)[:height, :width]
     direct = (albedo * lamp_e).reshape(height, width, 3) * gain
-    radiance = (albedo * daylight[:, None]).reshape(height, width, 3)  # the far seabed's: daylight only
+    # the far seabed's radiance: daylight only
+    radiance = np.stack([albedo[:, k] * daylight for k in range(3)], axis=1).reshape(height, width, 3)
     effects: dict = {}
     view = through_water(geo, radiance, water, rng, lit={"direct": direct, "backscatter": haze * gain},
                          post=None if post is None else (lambda clean: post(clean, effects)), scatter=scatter,
                          sensor_gain=sensor_gain)
     W = np.ones(3, np.float32) if water is None else np.asarray(water.W, np.float32)
-    daylight_haze = 0.0 if water is None else np.asarray(water.B_inf, np.float32) * (
-        1.0 - np.exp(-np.asarray(water.beta_B, np.float32) * geo["water_range"][..., None]))
-    illumination = (daylight[:, None] * W + lamp_e * gain).reshape(height, width, 3)
-    backscatter = (daylight_haze + haze * gain).astype(np.float32)
+    illumination = lamp_e * gain
+    backscatter = haze * gain
+    # channel by channel: faster than broadcasting over a trailing axis of 3
+    for k in range(3):
+        illumination[:, k] += daylight * W[k]
+        if water is not None:
+            backscatter[..., k] += np.float32(water.B_inf[k]) * (
+                1.0 - np.exp(-np.float32(water.beta_B[k]) * geo["water_range"]))
+    illumination = illumination.reshape(height, width, 3)
     if "snow_alpha" in effects:  # I = (1 - a) I_seabed + a S: the seabed's terms scale by 1 - a, S joins the haze
         a = effects["snow_alpha"][..., None].astype(np.float32)
         illumination = (1 - a) * illumination
@@ -358,6 +424,8 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
     from marvo.physics.sensor import add_sensor_noise, linear_to_srgb, noise_at_gain
 
     height, width = geo["depth"].shape
+    # the sensor noise's normals are drawn in another thread while the water model runs (the same draws)
+    normals = None if rng is None else submit(rng.standard_normal, (height, width, 3), np.float32)
     rng_m = np.nan_to_num(geo["range"], nan=0.0)
     water_r = geo["water_range"]
     far, hit = far_seabed(geo), geo["hit"]
@@ -383,7 +451,7 @@ def through_water(geo: dict, radiance: np.ndarray, water=None, rng: np.random.Ge
         clean = np.clip(post(clean), 0.0, 1.0)
     # the same noise render_underwater(noise_rng=rng) draws, after the effects on the exposure
     noise = {} if sensor_gain == 1.0 else noise_at_gain(sensor_gain)
-    linear = add_sensor_noise(clean, rng, **noise) if rng is not None else clean
+    linear = add_sensor_noise(clean, rng, normals=normals.result(), **noise) if rng is not None else clean
     rgb = np.clip(linear_to_srgb(linear) * 255.0 + 0.5, 0, 255).astype(np.uint8)
     depth_out = np.nan_to_num(geo["depth"], nan=0.0).astype(np.float32)
     return {"rgb": rgb, "depth": depth_out, "range": rng_m, "beta": np.asarray(beta, np.float32),

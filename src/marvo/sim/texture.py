@@ -102,8 +102,11 @@ def remap_points(image: np.ndarray, u: np.ndarray, v: np.ndarray, nearest: bool 
 def sample_periodic(image: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Bilinear lookup of a periodic single-channel image at texel coordinates (u right, v down)."""
     h, w = image.shape
-    # remap's fixed-point maps hold coordinates below 32767: reduce modulo the period first
-    return remap_points(image, np.mod(u, np.float32(w)), np.mod(v, np.float32(h)), wrap=True)
+    # remap's fixed-point maps hold coordinates below 32767: reduce modulo the period first (by floor, ten
+    # times cheaper than np.mod on float32; a result a rounding off [0, w) still wraps)
+    u = u - np.float32(w) * np.floor(u * np.float32(1.0 / w))
+    v = v - np.float32(h) * np.floor(v * np.float32(1.0 / h))
+    return remap_points(image, u, v, wrap=True)
 
 
 def sample_layer(name: str, period_m: float, angle: float, x: np.ndarray, y: np.ndarray, footprint_m: float,
@@ -130,7 +133,7 @@ def detail_multiplier(weights: np.ndarray, x: np.ndarray, y: np.ndarray, footpri
     Where all weights are 0 (bare sand) only the grain remains: those stretches have less contrast than
     rocks but are not flat, as real sand is not.
     """
-    textured = weights.sum(axis=1)
+    textured = np.sum([weights[:, k] for k in range(weights.shape[1])], axis=0)  # not .sum(1): 20x slower on (N, 3)
     # the grain multiplies (a log-contrast) so it never turns albedo negative
     grain = np.log(sample_layer("grain", GRAIN_PERIOD_M, 0.7, x, y, footprint_m, origin))
     out = np.exp((SAND_GRAIN_CONTRAST + TEXTURED_GRAIN_CONTRAST * np.minimum(textured, 1.0)) * grain)
