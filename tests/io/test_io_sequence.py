@@ -99,6 +99,38 @@ def test_a_failed_writer_leaves_no_frame_list(tmp_path):
         Sequence.open(tmp_path / "s")
 
 
+def _frames(w, n=5, water=True):
+    rng = np.random.default_rng(3)
+    w.write_camera_yaml(K, None, (W, H), 10.0, np.eye(4))
+    for k in range(n):
+        fields = {"beta": rng.random((H, W, 3)), "B_inf": np.array([0.1, 0.2, 0.3]), "range": rng.random((H, W)) + 1}
+        w.add_frame(1_000_000_000 + k * 100_000_000, rng.integers(0, 256, (H, W, 3), dtype=np.uint8),
+                    depth_m=rng.random((H, W)) + 1, water=fields if water else None)
+
+
+def test_a_background_writer_writes_the_same_files(tmp_path):
+    """Frame files written in the writer's thread are byte for byte those written inline, and listed alike."""
+    for name, background in (("inline", False), ("background", True)):
+        with SequenceWriter(tmp_path / name, background=background) as w:
+            _frames(w)
+    inline = sorted(p.relative_to(tmp_path / "inline") for p in (tmp_path / "inline").rglob("*") if p.is_file())
+    background = sorted(p.relative_to(tmp_path / "background") for p in (tmp_path / "background").rglob("*") if p.is_file())
+    assert inline == background and len(inline) > 15
+    for rel in inline:
+        assert (tmp_path / "inline" / rel).read_bytes() == (tmp_path / "background" / rel).read_bytes(), rel
+    assert len(Sequence.open(tmp_path / "background")) == 5
+
+
+def test_a_background_write_that_fails_fails_the_close_and_leaves_no_frame_list(tmp_path):
+    (tmp_path / "s" / "mav0" / "depth0").mkdir(parents=True)
+    (tmp_path / "s" / "mav0" / "depth0" / "data").write_text("not a folder")  # the depth files cannot be written
+    with pytest.raises(OSError):
+        with SequenceWriter(tmp_path / "s", background=True) as w:
+            _frames(w, n=1, water=False)
+    assert not (tmp_path / "s" / "mav0" / "cam0" / "data.csv").exists()
+    assert not list((tmp_path / "s" / "mav0" / "cam0").glob(".data.csv.*"))
+
+
 def test_writer_refuses_to_close_without_a_camera_calibration(tmp_path):
     with pytest.raises(MarvoError, match="no calibration; call write_camera_yaml"):
         with SequenceWriter(tmp_path / "s") as w:

@@ -49,15 +49,18 @@ def test_bench_writes_only_its_section(tmp_path):
 def test_a_lit_render_row_is_timed_whole_and_printed_without_stages():
     """The lamp row times one render_view call a frame (lamps and haze are not split into the stages) and
     its survey flies at 1.5 m; the section and the summary print it without stage figures."""
-    from marvo.sim.bench import measure_render, render_section, summary_lines
+    from marvo.sim.bench import measure_dive, measure_render, render_section, summary_lines
 
     lit = measure_render(48, 36, 2, lights="pair")
     plain = measure_render(48, 36, 2)
     assert lit["camera"] == "down, lamps pair at 1.5 m" and lit["geometry_ms_per_frame"] is None
     assert lit["ms_per_frame"] > 0 and plain["geometry_ms_per_frame"] > 0
-    results = {"when": "now", "load": 0.0, "render": [plain, lit], "dive": None, "peak_rss_mb": 1.0}
+    dive = measure_dive(0.2, (48, 36), lights="pair")
+    assert dive["frames"] == 3 and dive["lights"] == "pair at 1.5 m" and dive["fps"] > 0
+    results = {"when": "now", "load": 0.0, "render": [plain, lit], "dives": [dive], "peak_rss_mb": 1.0}
     section = render_section(results, "marvo bench synth")
     assert "| 48x36 | down, lamps pair at 1.5 m | 2 |" in section and "- (one render_view call)" in section
+    assert "Whole dive written to disk (`synth_dive`, 48x36, lamps pair at 1.5 m, 0.2 s, 3 frames" in section
     assert any("lamps pair" in line for line in summary_lines(results))
 
 

@@ -47,7 +47,7 @@ def synth_command(quick=False, json=None, no_write=False, benchmarks_path="BENCH
     from marvo.sim.bench import render_section, run_bench, summary_lines
 
     results = run_bench(quick, sizes)
-    command = "nice -n 10 .venv/bin/marvo bench synth" + (" --quick" if quick else "")
+    command = ".venv/bin/marvo bench synth" + (" --quick" if quick else "")
     return report_bench(BenchReport(results, render_section(results, command), printed="\n".join(summary_lines(results))),
                         json, no_write, benchmarks_path)
 

@@ -2,10 +2,14 @@
 
 Frame files are written atomically as they arrive; each ``data.csv`` is streamed into a temporary file
 beside it and renamed into place by ``close()``, so a crashed simulation leaves no half-listed sequence.
-Use it as a context manager: on an exception the temporary lists are discarded.
+Use it as a context manager: on an exception the temporary lists are discarded. With ``background=True``
+the frame files are encoded and written in a thread while the caller renders the next frame (at most
+``PENDING_FRAMES`` wait; an error there is raised by the next ``add_frame`` or by ``close``).
 """
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import contextlib
 import os
 from pathlib import Path
@@ -26,12 +30,16 @@ FRAME_CSV_HEADER = "#timestamp [ns],filename"
 IMU_CSV_HEADER = ("#timestamp [ns],w_RS_S_x [rad s^-1],w_RS_S_y [rad s^-1],w_RS_S_z [rad s^-1],"
                   "a_RS_S_x [m s^-2],a_RS_S_y [m s^-2],a_RS_S_z [m s^-2]")
 PRESSURE_CSV_HEADER = "#timestamp [ns],pressure [Pa]"
+#: frames a background writer holds at most before ``add_frame`` waits for the oldest to be on disk
+PENDING_FRAMES = 2
 
 
 class SequenceWriter:
     """Write ``root/mav0/{cam0, depth0, water0, imu0, pressure0, state_groundtruth_estimate0}``."""
 
-    def __init__(self, root: str | os.PathLike):
+    def __init__(self, root: str | os.PathLike, background: bool = False):
+        """``background``: write frame files in a thread (the caller must not change the arrays it passed
+        to ``add_frame`` afterwards; the simulator's are new every frame)."""
         root = Path(root)
         self.mav0 = root if root.name == "mav0" else root / "mav0"
         self.mav0.mkdir(parents=True, exist_ok=True)
@@ -40,6 +48,8 @@ class SequenceWriter:
         self._last_t_ns: int | None = None
         self._resolution: tuple[int, int] | None = None
         self.frames_written = 0
+        self._pool = concurrent.futures.ThreadPoolExecutor(1, "marvo-writer") if background else None
+        self._pending: collections.deque[concurrent.futures.Future] = collections.deque()
 
     # camera ------------------------------------------------------------------------------------------
     def write_camera_yaml(self, K, distortion, resolution, rate_hz: float, T_BS, distortion_model: str = "radial-tangential",
@@ -83,21 +93,41 @@ class SequenceWriter:
                 raise MarvoError(f"{self.mav0 / 'water0'}: water fields {missing} missing at {t_ns} ns; "
                                  f"pass {list(WATER_KEYS)}")
             check_water_fields(water, hw, self.mav0 / "water0" / f"{name}.npz")
-        atomic_imwrite(self.mav0 / "cam0" / "data" / f"{name}.png", rgb)
+        def write_files() -> None:
+            atomic_imwrite(self.mav0 / "cam0" / "data" / f"{name}.png", rgb)
+            if depth_m is not None:
+                atomic_imwrite(self.mav0 / "depth0" / "data" / f"{name}.png", depth_to_png_mm(depth_m))
+            if water is not None:
+                # float32 halves the files (the fields are model parameters, far coarser than float32 steps);
+                # uncompressed because deflate gains ~15% on metric ranges at ten times the cost (100 vs 10 ms).
+                # the vehicle lights' fields, when present, in float16 (two more colour images a frame)
+                lit = {k: np.asarray(water[k], dtype=np.float16) for k in LIT_KEYS if k in water}
+                atomic_save_npz(self.mav0 / "water0" / "data" / f"{name}.npz", compressed=False,
+                                **{k: np.asarray(water[k], dtype=np.float32) for k in WATER_KEYS}, **lit)
+
+        if self._pool is None:
+            write_files()
+        else:
+            while self._pending and (self._pending[0].done() or len(self._pending) >= PENDING_FRAMES):
+                self._pending.popleft().result()  # an error in an earlier frame's files surfaces here
+            self._pending.append(self._pool.submit(write_files))
         self._frame_list("cam0").write(f"{t_ns},{name}.png\n")
         if depth_m is not None:
-            atomic_imwrite(self.mav0 / "depth0" / "data" / f"{name}.png", depth_to_png_mm(depth_m))
             self._frame_list("depth0").write(f"{t_ns},{name}.png\n")
         if water is not None:
-            # float32 halves the files (the fields are model parameters, far coarser than float32 steps);
-            # uncompressed because deflate gains ~15% on metric ranges at ten times the cost (100 vs 10 ms).
-            # the vehicle lights' fields, when present, in float16 (two more colour images a frame)
-            lit = {k: np.asarray(water[k], dtype=np.float16) for k in LIT_KEYS if k in water}
-            atomic_save_npz(self.mav0 / "water0" / "data" / f"{name}.npz", compressed=False,
-                            **{k: np.asarray(water[k], dtype=np.float32) for k in WATER_KEYS}, **lit)
             self._frame_list("water0").write(f"{t_ns},{name}.npz\n")
         self._last_t_ns = t_ns
         self.frames_written += 1
+
+    def _drain(self) -> None:
+        """Wait for the background writes; the first error among them is raised."""
+        try:
+            while self._pending:
+                self._pending.popleft().result()
+        finally:
+            for f in self._pending:
+                f.cancel()
+            self._pending.clear()
 
     # other sensors -----------------------------------------------------------------------------------
     def write_imu(self, t_ns, gyro, accel, params_dict: dict[str, Any]) -> None:
@@ -141,7 +171,15 @@ class SequenceWriter:
 
     # lifetime ----------------------------------------------------------------------------------------
     def close(self) -> None:
-        """Rename the streamed frame lists into place; refuse a sequence whose camera has no calibration."""
+        """Wait for the frame files, then rename the streamed frame lists into place; refuse a sequence whose
+        camera has no calibration. A frame file that failed to write fails the close (its lists are discarded)."""
+        try:
+            self._drain()
+        except BaseException as err:
+            self._discard(type(err), err, err.__traceback__)
+            raise
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
         self._stack.close()
         self._lists.clear()
         if self.frames_written and not (self.mav0 / "cam0" / "sensor.yaml").is_file():
@@ -155,6 +193,13 @@ class SequenceWriter:
         if exc_type is None:
             self.close()
         else:
-            # Hand the exception to each atomic_open so it deletes its temporary list instead of renaming it.
-            self._stack.__exit__(exc_type, exc, tb)
-            self._lists.clear()
+            with contextlib.suppress(Exception):
+                self._drain()
+            self._discard(exc_type, exc, tb)
+
+    def _discard(self, exc_type, exc, tb) -> None:
+        # Hand the exception to each atomic_open so it deletes its temporary list instead of renaming it.
+        self._stack.__exit__(exc_type, exc, tb)
+        self._lists.clear()
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)

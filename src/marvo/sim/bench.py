@@ -63,15 +63,17 @@ def measure_render(width: int, height: int, frames: int, camera: str = "down", s
             **{f"{k}_ms_per_frame": None if lamps else 1e3 * v / frames for k, v in stages.items()}}
 
 
-def measure_dive(seconds: float, resolution: tuple[int, int]) -> dict:
-    """Write a whole dive (render + PNG + water npz + sensors) into a temporary folder."""
+def measure_dive(seconds: float, resolution: tuple[int, int], lights: str = "none") -> dict:
+    """Write a whole dive (render + PNG + water npz + sensors) into a temporary folder; with ``lights`` the
+    lamp rig at 20 W each and 1.5 m altitude, as ``measure_render``."""
+    lit = {} if lights == "none" else {"lights": lights, "lamp_power": 20.0, "altitude": 1.5}
     with tempfile.TemporaryDirectory() as tmp:
         wall = time.perf_counter()
-        synth_dive(Path(tmp) / "dive", seconds=seconds, seed=0, resolution=resolution, progress=False)
+        synth_dive(Path(tmp) / "dive", seconds=seconds, seed=0, resolution=resolution, progress=False, **lit)
         wall = time.perf_counter() - wall
     frames = int(seconds * 10) + 1
     return {"resolution": f"{resolution[0]}x{resolution[1]}", "seconds": seconds, "frames": frames,
-            "wall_s": wall, "fps": frames / wall}
+            "lights": "none" if not lit else f"{lights} at 1.5 m", "wall_s": wall, "fps": frames / wall}
 
 
 def peak_rss_mb() -> float:
@@ -82,7 +84,7 @@ def render_section(results: dict, command: str) -> str:
     """The BENCHMARKS.md section text for ``results``."""
     lines = [SECTION, "",
              f"Dive simulator speed, measured {results['when']} with load average {results['load']:.1f} on the "
-             f"{os.cpu_count()} shared cores (other engineers' jobs; an idle machine is faster). "
+             f"{os.cpu_count()} cores (above 0, other work shared them: an idle machine is faster). "
              "RGB + depth + water fields per frame, numpy ray casting (coarse-to-fine) and the physics "
              "room's water model on one torch thread:", "", "```", command, "```", "",
              "| resolution | camera | frames | frames/s (wall) | ms/frame (wall) | CPU ms/frame | "
@@ -91,9 +93,9 @@ def render_section(results: dict, command: str) -> str:
     for r in results["render"]:
         lines.append(f"| {r['resolution']} | {r['camera']} | {r['frames']} | {r['fps']:.2f} | {r['ms_per_frame']:.0f} | "
                      f"{r['cpu_ms_per_frame']:.0f} | {_stages(r)} |")
-    if results.get("dive"):
-        d = results["dive"]
-        lines += ["", f"Whole dive written to disk (`synth_dive`, {d['resolution']}, {d['seconds']:.0f} s, "
+    for d in results.get("dives") or []:
+        lamps = "" if d["lights"] == "none" else f", lamps {d['lights']}"
+        lines += ["", f"Whole dive written to disk (`synth_dive`, {d['resolution']}{lamps}, {d['seconds']:g} s, "
                       f"{d['frames']} frames incl. PNG and water npz): {d['wall_s']:.1f} s wall, {d['fps']:.2f} frames/s."]
     lines += ["", f"Peak RSS of the benchmark process: {results['peak_rss_mb']:.0f} MB.", ""]
     return "\n".join(lines)
@@ -116,7 +118,8 @@ def run_bench(quick: bool = False, sizes: tuple[tuple[int, int], ...] = ((640, 4
             render.append(measure_render(*sizes[0], frames, camera="forward"))
             render.append(measure_render(*sizes[0], frames, lights="pair"))
     results = {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "load": os.getloadavg()[0],
-               "render": render, "dive": None if quick else measure_dive(6.0, sizes[0])}
+               "render": render,
+               "dives": [] if quick else [measure_dive(6.0, sizes[0]), measure_dive(6.0, sizes[0], lights="pair")]}
     results["peak_rss_mb"] = peak_rss_mb()
     return results
 
@@ -125,8 +128,8 @@ def summary_lines(results: dict) -> list[str]:
     """What ``marvo bench synth`` prints: one line per rendering row, the whole dive, memory and load."""
     lines = [f"{r['resolution']} {r['camera']}: {r['fps']:.2f} frames/s ({r['ms_per_frame']:.0f} ms wall, "
              f"{r['cpu_ms_per_frame']:.0f} ms CPU; geometry / shading / water {_stages(r)} ms)" for r in results["render"]]
-    if results["dive"]:
-        lines.append(f"whole dive {results['dive']['resolution']}: {results['dive']['fps']:.2f} frames/s")
+    for d in results["dives"]:
+        lines.append(f"whole dive {d['resolution']}, lamps {d['lights']}: {d['fps']:.2f} frames/s")
     lines.append(f"peak RSS {results['peak_rss_mb']:.0f} MB, load average {results['load']:.1f}")
     return lines
 

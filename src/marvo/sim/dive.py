@@ -163,7 +163,7 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
         shutil.rmtree(out / "mav0", ignore_errors=True)
         (out / "dive.yaml").unlink(missing_ok=True)
 
-    with SequenceWriter(out) as writer:
+    with SequenceWriter(out, background=True) as writer:  # frame files written while the next frame renders
         writer.write_camera_yaml(rig.K, np.zeros(4), (width, height), rig.rate_hz, rig.T_BS)
         _write_inertial(writer, traj, imu_noise, streams["imu"], seconds)
         t_p = sample_times_ns(seconds, baro.rate_hz)
