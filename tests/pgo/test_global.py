@@ -81,11 +81,16 @@ def test_rl_runs_on_small_graphs_only_and_lm_from_the_guess_only_when_it_starts_
     g, truth = _ring_2d()
     g = g.with_poses(optimize_pose_graph_2d(g, "lm").poses)  # a guess at the optimum
     res = optimize_pose_graph_2d(g, "default", RL)
-    assert "F" in res.stages["rl+lm"] and 1 <= res.rl["steps"] <= RL["steps"]
     assert "F" in res.stages["lm"]  # the guess (F ~ 0) starts below the chordal start
+    assert "no rotation" in res.stages["rl+lm"]["skipped"] and res.rl is None  # nothing for the agent
+    poses = g.poses.copy()
+    poses[:, 2] += np.random.default_rng(0).normal(0, 0.05, g.num_poses)  # rotations to correct
+    g = g.with_poses(poses)
+    res = optimize_pose_graph_2d(g, "default", RL)
+    assert "F" in res.stages["rl+lm"] and 1 <= res.rl["steps"] <= RL["steps"]
     monkeypatch.setattr(optimize, "DEFAULT_RL_MAX_POSES", g.num_poses - 1)
     res = optimize_pose_graph_2d(g, "default", RL)
-    assert "skipped" in res.stages["rl+lm"] and res.rl is None
+    assert "poses >" in res.stages["rl+lm"]["skipped"] and res.rl is None
 
 
 def _ring_3d(n=20, seed=0):

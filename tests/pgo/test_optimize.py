@@ -34,6 +34,23 @@ def test_default_reaches_the_best_method(noisy_loop):
     assert all(s["seconds"] >= 0 for s in results["default"].stages.values())
 
 
+def test_default_skips_the_agent_where_no_rotation_is_left_to_correct():
+    """Rotations that meet every edge (a loop whose translation alone disagrees, as in the odometry's graphs
+    before loops measure rotation): the agent, which moves only rotations, is not run, the reason is
+    logged, and the default still reaches LM's optimum; with a rotation error it runs (test above)."""
+    from dataclasses import replace
+
+    g, _ = chain_graph(np.linspace(0, 2 * np.pi, 30, endpoint=False))
+    meas = g.measurements.copy()
+    meas[-1, :2] += (0.4, -0.3)  # the loop edge's translation off, its rotation right
+    g = replace(g, measurements=meas)
+    result = optimize_pose_graph_2d(g, "default", RL)
+    assert "no rotation for the agent to correct" in result.stages["rl+lm"]["skipped"] and result.rl is None
+    assert result.cost <= optimize_pose_graph_2d(g, "lm").cost * (1 + 1e-5)
+    lifted = optimize_3d(graph3d(), "default", RL)  # consistent rotations on SE(3) too
+    assert "no rotation" in lifted.stages["rl+lm"]["skipped"]
+
+
 def _oc_log(g, theta):
     from marvo.pgo.se2 import log_weights, orientation_cost
 

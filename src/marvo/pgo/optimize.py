@@ -11,7 +11,8 @@ Methods (F is g2o's chi2 = 2 x GTSAM error):
   by linear least squares, then LM.
 - ``default`` (docs/pgo.md, "The default"): the chordal rotations, then Shonan's certificate at them: LM
   from them when it passes, Shonan's staircase from them (then LM) only when it fails; LM from the guess
-  only when the guess starts below that global start; RL+LM only on graphs of at most ``DEFAULT_RL_MAX_POSES`` poses.
+  only when the guess starts below that global start; RL+LM only on graphs of at most ``DEFAULT_RL_MAX_POSES`` poses
+  whose guess leaves a rotation to correct (OC over ``RL_MIN_OC``).
   The lowest F wins; ``stages`` says what each stage cost and gave, ``winner`` which stage did the work.
 SE(3) graphs: ``gn``, ``lm``, ``chordal+lm``, ``shonan+lm`` (ShonanAveraging3) and ``default`` run on
 SE(3); ``lago+lm`` and ``rl+lm`` run on the SE(2) projection (lift.py), are lifted back with each pose's
@@ -35,6 +36,10 @@ DEFAULT_RL_STEPS = 200
 #: 1.5 s at 100 poses and 2.3 s at 989 (FR079), 6.3 s at 3500 (M3500), more than the rest of the default
 #: together, and RL+LM never ended lowest on a benchmark graph (docs/pgo.md)
 DEFAULT_RL_MAX_POSES = 1000
+#: the default skips the agent when the guess's orientation cost (OC, Eq. 10; OC_log is zero with it) is below
+#: this: it moves only rotations, so on a graph whose rotations already meet every edge it returns its input
+#: (the pipeline's graphs until loops measure rotation, issue 12), after 2-3 s of start-up and rollout
+RL_MIN_OC = 1e-9
 
 
 @dataclass
@@ -61,6 +66,14 @@ class OptimizeResult:
 def _shonan_then_lm(graph: PoseGraph2D, initial_theta=None) -> np.ndarray:
     theta, _ = solvers.shonan_rotations_2d(graph, initial_theta)
     return solvers.lm_2d(graph, solvers.poses_from_rotations_2d(graph, theta))
+
+
+def _nothing_to_correct(graph: PoseGraph2D) -> str | None:
+    """Why the default's RL stage need not run on ``graph``, or None."""
+    from marvo.pgo.se2 import orientation_cost
+
+    oc = orientation_cost(graph.poses[:, 2], graph.edges, graph.measurements[:, 2])
+    return f"OC {oc:.1e} at the guess: no rotation for the agent to correct" if oc < RL_MIN_OC else None
 
 
 def _rl_then_lm(graph: PoseGraph2D, rl_options: dict | None = None) -> tuple[np.ndarray, dict]:
@@ -157,6 +170,9 @@ def optimize_pose_graph_2d(graph: PoseGraph2D, method: str = "default", rl_optio
         stages = _Stages(cost)
 
         def rl_stage():
+            why = _nothing_to_correct(graph)
+            if why:
+                return stages.skip("rl+lm", why)
             poses_rl, info = _rl_then_lm(graph, {"steps": DEFAULT_RL_STEPS, **(rl_options or {})})
             stages.done("rl+lm", poses_rl)
             return info
@@ -220,6 +236,9 @@ def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | 
     planar_candidates = {}
 
     def rl_stage():
+        why = _nothing_to_correct(project_to_se2(graph))
+        if why:
+            return stages.skip("rl+lm", why)
         poses_rl, result = planar("rl+lm", {"steps": DEFAULT_RL_STEPS, **(rl_options or {})})
         stages.done("rl+lm", poses_rl)
         planar_candidates["rl+lm"] = result.cost
