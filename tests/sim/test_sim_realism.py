@@ -84,3 +84,27 @@ def test_the_direct_share_falls_with_turbidity_and_a_lit_dive_uses_its_stored_ba
     assert 0.0 < lit["median"] < 0.9 and lit["frames"] == 2
     with pytest.raises(MarvoError, match="dive.yaml: not found"):
         direct_share(tmp_path)
+
+
+def test_lighting_table_rows_name_their_camera_and_the_forward_view_sees_the_water_column(tmp_path):
+    """A forward row's dives are rendered by the forward camera (dive.yaml says so), its rows are labelled
+    apart from the down ones, and its frames hold water above the seabed: a wider spread of brightness
+    between the image's top and bottom than the down view's over the same water."""
+    import yaml
+
+    from marvo.sim.realism import LIGHTINGS, lighting_table
+
+    chosen = tuple(entry for entry in LIGHTINGS if entry[0] in ("daylight", "forward, daylight"))
+    rows = lighting_table(tmp_path, [], waters=("3C",), seeds=(0,), seconds=0.4, lightings=chosen)
+    assert set(rows) == {"coastal, daylight", "coastal, forward, daylight"}
+    assert all(len(v) == 2 for v in rows.values())
+    assert yaml.safe_load((tmp_path / "3C-forward-daylight-0" / "dive.yaml").read_text())["arguments"]["camera"] == "forward"
+
+    def top_minus_bottom(folder):
+        import cv2
+
+        frame = cv2.imread(str(sorted((tmp_path / folder / "mav0" / "cam0" / "data").glob("*.png"))[0]), 0)
+        h = frame.shape[0]
+        return abs(float(frame[: h // 4].mean()) - float(frame[-h // 4:].mean()))
+
+    assert top_minus_bottom("3C-forward-daylight-0") > 2 * top_minus_bottom("3C-daylight-0") + 5

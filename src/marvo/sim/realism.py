@@ -64,10 +64,12 @@ def contrast_table(photos: list[str]) -> tuple[dict[str, list[float]], dict[str,
 
 
 #: the lightings of the realism table: (label, ``synth_dive`` options). Daylight at the survey altitude the
-#: trajectory draws (2.2-3 m); the vehicle's lamp pair at 1.5 m with the daylight of 30 m depth (0.2 of the
-#: drawn ambient light) and marine snow, as a lit survey in murky water flies
-LIGHTINGS = (("daylight", {}),
-             ("lamps at 1.5 m", {"lights": "pair", "altitude": 1.5, "daylight": 0.2, "snow": 100.0}))
+#: trajectory draws (2.2-3 m down, 2.5-3.5 m forward); the vehicle's lamp pair at 1.5 m with the daylight of
+#: 30 m depth (0.2 of the drawn ambient light) and marine snow, as a lit survey in murky water flies; each
+#: for the down-looking camera and for the forward one, which sees the water column above the seabed
+_LAMPS = {"lights": "pair", "altitude": 1.5, "daylight": 0.2, "snow": 100.0}
+LIGHTINGS = (("daylight", {}), ("lamps at 1.5 m", _LAMPS),
+             ("forward, daylight", {"camera": "forward"}), ("forward, lamps at 1.5 m", {"camera": "forward", **_LAMPS}))
 SATURATED_LEVEL, DARK_LEVEL = 250, 10
 
 
@@ -83,20 +85,21 @@ def frame_statistics(rgb: np.ndarray) -> dict[str, float]:
             "dark": float((gray <= DARK_LEVEL).mean())}
 
 
-def lighting_table(out_dir, photos: list[str], waters=JERLOV_TYPES, seeds=(0, 1), seconds: float = 2.0,
-                   rate: float = 2.5) -> dict[str, list[dict[str, float]]]:
+def lighting_table(out_dir, photos: list[str], waters=JERLOV_TYPES, seeds=(0, 1, 2, 3), seconds: float = 2.0,
+                   rate: float = 2.5, lightings=LIGHTINGS) -> dict[str, list[dict[str, float]]]:
     """``frame_statistics`` of every frame of short 320x240 dives (``synth_dive``, every effect the lighting
-    names, the mixed seabed) per water group and lighting, and of the ``photos``: ``{label: [stats, ...]}``.
-    The dives go to ``out_dir`` (each one is regenerated)."""
+    names, the mixed seabed) per water group and lighting (``lightings``: ``LIGHTINGS``' form), and of the
+    ``photos``: ``{label: [stats, ...]}``. The dives go to ``out_dir`` (each one is regenerated)."""
+    import re
     from pathlib import Path
 
     from marvo.sim.dive import synth_dive
 
     out_dir = Path(out_dir)
     rows: dict[str, list[dict[str, float]]] = {}
-    jobs = [(w, label, opts, s) for label, opts in LIGHTINGS for w in waters for s in seeds]
+    jobs = [(w, label, opts, s) for label, opts in lightings for w in waters for s in seeds]
     for water, label, opts, seed in progress_bar(jobs, desc="realism dives", unit="dive"):
-        d = out_dir / f"{water}-{label.split()[0]}-{seed}"
+        d = out_dir / f"{water}-{re.sub(r'[^a-z0-9]+', '-', label)}-{seed}"
         synth_dive(d, seconds=seconds, seed=seed, water=water, resolution=(320, 240), rate=rate, progress=False,
                    overwrite=True, **opts)
         for f in sorted((d / "mav0" / "cam0" / "data").glob("*.png")):
