@@ -103,6 +103,35 @@ def test_simulator_pairs_overlap_and_carry_every_field():
     assert overlap_fraction(p["depth0"], p["depth1"], p["T_0to1"], p["K"]) >= 0.2
 
 
+def test_simulator_pairs_take_named_seabeds_in_turn_and_look_at_a_structures_site(monkeypatch):
+    """Scenes take the named seabeds in turn by scene seed; over a wreck the first view is drawn near the site,
+    where the structure lies (not anywhere in 300 m); a name the simulator does not know is refused. The
+    default stays the mixed seabed the benchmark's held-out pairs were drawn on."""
+    import marvo.sim.scene as scene_module
+    from marvo.errors import MarvoError
+    from marvo.matching.sim_pairs import SITE_EXTENT_M, SimPairSource
+
+    src = SimPairSource((96, 72), seed=5, seabeds=("sand", "wreck"))
+    assert {src._scene_for(k).seabed for k in range(4)} == {"sand", "wreck"}
+    drawn, original = [], scene_module.sample_pair_poses
+
+    def recording(scene, rng, **kwargs):
+        poses = original(scene, rng, **kwargs)
+        drawn.append((scene.site, poses.T_wc0[:2, 3]))
+        return poses
+
+    monkeypatch.setattr(scene_module, "sample_pair_poses", recording)
+    wreck = SimPairSource((96, 72), seed=5, seabeds=("wreck",))
+    for _ in range(2):
+        assert wreck.sample(water_type="3C")["seabed"] == "wreck"
+    assert len(drawn) == 2
+    for site, xy in drawn:
+        assert site is not None and np.all(np.abs(xy - np.asarray(site[:2])) <= SITE_EXTENT_M)
+    assert SimPairSource((96, 72), seed=2).sample(water_type="3C")["seabed"] == "mixed"
+    with pytest.raises(MarvoError, match="--seabed 'coral'"):
+        SimPairSource((96, 72), seabeds=("coral",))
+
+
 def test_reused_simulator_pairs_alternate_swapped_views_with_consistent_geometry():
     from marvo.matching.sim_pairs import SimPairSource, overlap_fraction
 

@@ -1,7 +1,9 @@
 """Pairs from the dive simulator (``marvo.sim``): procedural seafloors seen from two AUV poses.
 
 Each pair draws a scene seed, a field of view (55-85 deg), one water type and two poses from the simulator's
-``sample_pair_poses`` (down- or forward-looking, 1-6 m altitude, overlap >= ``min_overlap``).
+``sample_pair_poses`` (down- or forward-looking, 1-6 m altitude, overlap >= ``min_overlap``). Each scene is one
+of ``seabeds`` (``sim.scene.SEABEDS`` names, taken in turn by scene seed); over a structure's seabed
+(pipeline, wreck) the first view is drawn within ``SITE_EXTENT_M`` of the structure's site.
 """
 from __future__ import annotations
 
@@ -23,13 +25,25 @@ def overlap_fraction(depth0, depth1, T_0to1, K, stride: int = 8) -> float:
     return float(valid.float().mean())
 
 
+#: over a pipeline or a wreck the first view is drawn in this half-width (m) around its site (the wreck's
+#: debris lies within 8 m of it), so that the structure is in view
+SITE_EXTENT_M = 6.0
+
+
 class SimPairSource:
     """Pairs rendered by ``marvo.sim.render.render_view`` over ``marvo.sim.scene.Seafloor`` scenes."""
 
     def __init__(self, image_size=(320, 240), seed: int = 0, water_types=WATER_TYPES, min_overlap: float = 0.3,
-                 scenes_per_seed: int = 1000, reuse: int = 1):
+                 scenes_per_seed: int = 1000, reuse: int = 1, seabeds: tuple[str, ...] = ("mixed",)):
+        from marvo.sim.scene import check_seabed
+
         if reuse < 1:
             raise ValueError(f"reuse {reuse}: must be >= 1")
+        if not seabeds:
+            raise ValueError("seabeds: name at least one (sim.scene.SEABEDS)")
+        for name in seabeds:
+            check_seabed(name)
+        self.seabeds = tuple(seabeds)
         self.size = tuple(image_size)
         self.rng = np.random.default_rng([seed, 13])
         self.seed = seed
@@ -45,7 +59,8 @@ class SimPairSource:
         from marvo.sim.scene import Seafloor
 
         if scene_id != self._scene_id:
-            self._scene, self._scene_id = Seafloor(scene_id), scene_id
+            seabed = self.seabeds[scene_id % len(self.seabeds)]
+            self._scene, self._scene_id = Seafloor(scene_id, seabed=seabed), scene_id
         return self._scene
 
     def sample(self, water_type: str | None = None) -> dict:
@@ -68,11 +83,12 @@ class SimPairSource:
         scene = self._scene
         water = sample_water(self.rng, water_type or self.water_types[int(self.rng.integers(len(self.water_types)))])
         K = intrinsics_for(W, H, self.rng.uniform(55, 85))
-        poses = sample_pair_poses(scene, self.rng, K=K, width=W, height=H, min_overlap=self.min_overlap)
+        around = {} if scene.site is None else {"centre": scene.site[:2], "extent_m": SITE_EXTENT_M}
+        poses = sample_pair_poses(scene, self.rng, K=K, width=W, height=H, min_overlap=self.min_overlap, **around)
         v0 = render_view(scene, poses.T_wc0, K, W, H, water, rng=self.rng)
         v1 = render_view(scene, poses.T_wc1, K, W, H, water, rng=self.rng)
         T = relative_pose(poses.T_wc0, poses.T_wc1)
-        out = {"K": K.astype(np.float32), "T_0to1": T.astype(np.float32), "water": water.type_name,
+        out = {"K": K.astype(np.float32), "T_0to1": T.astype(np.float32), "water": water.type_name, "seabed": scene.seabed,
                "B_inf": np.asarray(v0["B_inf"], np.float32)}
         for s, v in ((0, v0), (1, v1)):
             out[f"image{s}"] = np.asarray(v["rgb"], np.float32) / 255.0

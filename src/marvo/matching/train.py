@@ -53,7 +53,11 @@ def build_sources(image_size, seed: int, rgbd: list[str], stage: str):
         raise MarvoError(f"--seed {seed}: seeds from {HELD_OUT_SEED} on are the benchmark's held-out split; use a smaller seed")
     sources, weights = [PlanarPairSource(image_size, seed)], [1.0]
     if SIM_PAIR_WEIGHT > 0:
-        sources.append(SimPairSource(image_size, seed, reuse=SIM_PAIR_REUSE))
+        from marvo.sim.scene import SEABEDS
+
+        # every seabed `marvo synth dive --seabed` draws, in turn by scene seed (sand, gravel, reef, mud, seagrass,
+        # pipeline, wreck and the mixed one); the benchmark's held-out pairs keep the mixed seabed
+        sources.append(SimPairSource(image_size, seed, reuse=SIM_PAIR_REUSE, seabeds=tuple(SEABEDS)))
         weights.append(SIM_PAIR_WEIGHT)
     for folder in rgbd:
         sources.append(RGBDPairSource(folder, image_size, seed))

@@ -64,7 +64,7 @@ def covisible_fraction(scene: Seafloor, T_wc0: np.ndarray, T_wc1: np.ndarray, K:
 def sample_pair_poses(scene: Seafloor, rng: np.random.Generator, K: np.ndarray | None = None, width: int = 640,
                       height: int = 480, camera: str | None = None, min_overlap: float = 0.3,
                       altitude: tuple[float, float] = (1.0, 6.0), extent_m: float = 300.0,
-                      max_tries: int = 50) -> PosePair:
+                      max_tries: int = 50, centre: tuple[float, float] = (0.0, 0.0)) -> PosePair:
     """Draw two camera poses over ``scene`` whose views overlap by at least ``min_overlap``.
 
     Args:
@@ -75,7 +75,7 @@ def sample_pair_poses(scene: Seafloor, rng: np.random.Generator, K: np.ndarray |
         camera: "down", "forward", or None to draw one of the two.
         min_overlap: fraction of view 0's ground that view 1 must see.
         altitude: metres above the ground under each camera.
-        extent_m: view 0 is drawn in the square [-extent_m, extent_m]^2.
+        extent_m, centre: view 0 is drawn in the square ``centre +- extent_m``.
     """
     from marvo.sim.camera import CameraRig
 
@@ -95,7 +95,7 @@ def sample_pair_poses(scene: Seafloor, rng: np.random.Generator, K: np.ndarray |
     lo, hi = altitude
     for _ in range(max_tries):
         kind = camera or ("down" if rng.uniform() < 0.5 else "forward")
-        xy = rng.uniform(-extent_m, extent_m, 2)
+        xy = np.asarray(centre, float) + rng.uniform(-extent_m, extent_m, 2)
         a0 = rng.uniform(lo, hi)
         yaw0 = rng.uniform(-np.pi, np.pi)
         tilt0 = np.pi / 2 - rng.uniform(0.0, 0.2) if kind == "down" else rng.uniform(np.radians(15), np.radians(45))
