@@ -390,8 +390,8 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
         a = effects["snow_alpha"][..., None].astype(np.float32)
         illumination = (1 - a) * illumination
         backscatter = (1 - a) * backscatter + a * effects["snow_radiance"].astype(np.float32)
-    view.update({"albedo": albedo.reshape(height, width, 3), "illumination": illumination.astype(np.float32),
-                 "backscatter": backscatter.astype(np.float32)})
+    view.update({"albedo": albedo.reshape(height, width, 3), "illumination": illumination.astype(np.float32, copy=False),
+                 "backscatter": backscatter.astype(np.float32, copy=False)})
     return view
 
 
