@@ -200,3 +200,28 @@ def test_a_jpeg_recorded_dive_is_the_same_render_through_libjpeg_with_its_fields
             assert all(np.array_equal(fa[k], fb[k]) for k in fa.files)
     with pytest.raises(MarvoError, match="--quality 0"):
         synth_dive(tmp_path / "bad", compression="jpeg", quality=0, **kwargs)
+
+
+def test_the_kept_haze_table_follows_the_water(scene):
+    """The lit haze's table is kept between frames by camera, rig and water: the same view in the same water
+    renders the same haze again, another water gets its own (not the first one's), and a gain (auto-exposure)
+    scales the haze without a new table."""
+    from dataclasses import replace
+
+    from marvo.sim.render import _HAZE_TABLES
+
+    first, water = _lit_view(scene, "7C", 1.5, light_rig("pair", 20.0), daylight=0.05)
+    clearer = replace(water, beta_B=water.beta_B * 0.5)
+    lamps = light_rig("pair", 20.0)
+    T = look_pose(np.array([10.0, 5.0, float(scene.height_at(10.0, 5.0)) + 1.5]), 0.4, np.pi / 2 - 0.05)
+    again = render_view(scene, T, K, W, H, water, lamps=lamps)
+    other = render_view(scene, T, K, W, H, clearer, lamps=lamps)
+    np.testing.assert_array_equal(again["backscatter"], first["backscatter"])
+    lamp_haze = first["backscatter"] - render_view(scene, T, K, W, H, water, lamps=light_rig("pair", 0.0))["backscatter"]
+    other_haze = other["backscatter"] - render_view(scene, T, K, W, H, clearer, lamps=light_rig("pair", 0.0))["backscatter"]
+    assert 0.3 < other_haze.mean() / lamp_haze.mean() < 0.7  # half the scattering, about half the lit haze
+    n = len(_HAZE_TABLES)
+    brighter = render_view(scene, T, K, W, H, with_gain(water, 2.0), lamps=lamps)
+    assert len(_HAZE_TABLES) == n  # the gain needs no new table
+    np.testing.assert_allclose(brighter["backscatter"] - render_view(scene, T, K, W, H, with_gain(water, 2.0),
+                               lamps=light_rig("pair", 0.0))["backscatter"], 2.0 * lamp_haze, rtol=1e-4, atol=1e-7)

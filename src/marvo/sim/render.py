@@ -16,6 +16,7 @@ Rays are scaled so that their camera z component is 1: the ray parameter *is* th
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 
@@ -294,8 +295,10 @@ def _frame_effects(geo, T_wc, K, water, lamps, time_s, snow, exposure_s, pose_at
     return apply
 
 
-#: ``sim.lights.HazeTable`` s of the lit haze's coarse ray grid, by camera, rig and water (see ``_haze_table``)
+#: ``sim.lights.HazeTable`` s of the lit haze's coarse ray grid, by camera, rig and water (see ``_haze_table``),
+#: and the lock that lets renders in several threads share them
 _HAZE_TABLES: dict = {}
+_HAZE_LOCK = threading.Lock()
 
 
 def _haze_table(K: np.ndarray, width: int, height: int, lamps: tuple, water):
@@ -307,14 +310,15 @@ def _haze_table(K: np.ndarray, width: int, height: int, lamps: tuple, water):
     intr = (float(K[0, 0]), float(K[1, 1]), float(K[0, 2]), float(K[1, 2]), int(width), int(height))
     key = (intr, lamps, np.asarray(water.beta_D_coeffs, np.float64).tobytes(),
            np.asarray(water.beta_B, np.float64).tobytes())
-    table = _HAZE_TABLES.get(key)
-    if table is None:
-        cx, cy, cnorm = _camera_grid(*intr, BACKSCATTER_STEP)
-        rays = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
-        while len(_HAZE_TABLES) >= 4:
-            _HAZE_TABLES.pop(next(iter(_HAZE_TABLES)))
-        table = _HAZE_TABLES[key] = HazeTable(lamps, rays, water)
-    return table
+    with _HAZE_LOCK:
+        table = _HAZE_TABLES.get(key)
+        if table is None:
+            cx, cy, cnorm = _camera_grid(*intr, BACKSCATTER_STEP)
+            rays = np.stack([cx, cy, np.ones_like(cx)], axis=1) / cnorm[:, None]
+            while len(_HAZE_TABLES) >= 4:
+                _HAZE_TABLES.pop(next(iter(_HAZE_TABLES)))
+            table = _HAZE_TABLES[key] = HazeTable(lamps, rays, water)
+        return table
 
 
 def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tuple, time_s: float = 0.0,
