@@ -470,11 +470,16 @@ def _scattered_formation(radiance: np.ndarray, rng_m: np.ndarray, water_r: np.nd
 
     r = np.asarray(water_r, np.float32)
     beta = water.beta_D(r)
-    t = np.exp(-beta * r[..., None])
-    direct = np.clip(np.asarray(radiance, np.float32), 0.0, 1.0) * np.asarray(water.W, np.float32)
-    backscatter = np.asarray(water.B_inf, np.float32) * (1.0 - np.exp(-np.asarray(water.beta_B, np.float32) * r[..., None]))
-    if lit is not None:
-        direct = direct + np.asarray(lit["direct"], np.float32)
-        backscatter = backscatter + np.asarray(lit["backscatter"], np.float32)
-    direct = forward_scatter(direct * t, scattering_depth(rng_m, beta, strength), fx, fy)
+    radiance = np.clip(np.asarray(radiance, np.float32), 0.0, 1.0)
+    W, B_inf, beta_B = (np.asarray(v, np.float32) for v in (water.W, water.B_inf, water.beta_B))
+    attenuated, backscatter = np.empty_like(radiance), np.empty_like(radiance)
+    for k in range(3):  # channel by channel: broadcasting the range over a trailing axis of 3 is several times slower
+        direct = radiance[..., k] * W[k]
+        haze = B_inf[k] * (1.0 - np.exp(-beta_B[k] * r))
+        if lit is not None:
+            direct = direct + np.asarray(lit["direct"][..., k], np.float32)
+            haze = haze + np.asarray(lit["backscatter"][..., k], np.float32)
+        attenuated[..., k] = direct * np.exp(-beta[..., k] * r)
+        backscatter[..., k] = haze
+    direct = forward_scatter(attenuated, scattering_depth(rng_m, beta, strength), fx, fy)
     return np.clip(direct + backscatter, 0.0, 1.0).astype(np.float32), beta
