@@ -30,8 +30,13 @@ def subframe_offsets(exposure_s: float, n: int) -> np.ndarray:
     return (np.arange(n) + 0.5) / n * exposure_s - 0.5 * exposure_s
 
 
-def _project(points_w: np.ndarray, T_wc: np.ndarray, K: np.ndarray) -> np.ndarray:
-    return pinhole_px((points_w - T_wc[:3, 3]) @ T_wc[:3, :3], K)
+def _project(points_w: list, T_wc: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``pinhole_px`` ``(H, W, 2)`` of world points given as three ``(H, W)`` coordinate arrays, moved into the
+    camera by columns (an ``(N, 3)`` product is several times slower)."""
+    R, t = np.asarray(T_wc, float)[:3, :3], np.asarray(T_wc, float)[:3, 3]
+    d = [points_w[k] - t[k] for k in range(3)]
+    x_c = np.stack([d[0] * R[0, m] + d[1] * R[1, m] + d[2] * R[2, m] for m in range(3)], -1)
+    return pinhole_px(x_c.reshape(-1, 3), K).reshape(x_c.shape[:-1] + (2,))
 
 
 def pixel_flow(depth: np.ndarray, K: np.ndarray, T_mid: np.ndarray, T_start: np.ndarray, T_end: np.ndarray):
@@ -39,17 +44,18 @@ def pixel_flow(depth: np.ndarray, K: np.ndarray, T_mid: np.ndarray, T_start: np.
     pixel positions, from the z-depth ``depth`` (0 = no hit: a point at ``FAR_M``)."""
     height, width = depth.shape
     K = np.asarray(K, float)
-    us, vs = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
-    z = np.where(depth > 0, depth, FAR_M).astype(float).ravel()
-    x_c = np.stack([(us.ravel() - K[0, 2]) / K[0, 0] * z, (vs.ravel() - K[1, 2]) / K[1, 1] * z, z], 1)
-    x_w = x_c @ T_mid[:3, :3].T + T_mid[:3, 3]
-    return (_project(x_w, T_start, K).reshape(height, width, 2), _project(x_w, T_end, K).reshape(height, width, 2))
+    z = np.where(depth > 0, depth, FAR_M).astype(float)
+    x = (np.arange(width, dtype=float) - K[0, 2]) / K[0, 0] * z
+    y = ((np.arange(height, dtype=float) - K[1, 2]) / K[1, 1])[:, None] * z
+    R, t = np.asarray(T_mid, float)[:3, :3], np.asarray(T_mid, float)[:3, 3]
+    x_w = [x * R[k, 0] + y * R[k, 1] + z * R[k, 2] + t[k] for k in range(3)]
+    return _project(x_w, T_start, K), _project(x_w, T_end, K)
 
 
 def blur_length_px(depth, K, T_mid, T_start, T_end) -> np.ndarray:
     """Length ``(H, W)`` in pixels of each pixel's path over the exposure."""
     a, b = pixel_flow(depth, K, T_mid, T_start, T_end)
-    return np.linalg.norm(b - a, axis=2)
+    return np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1])
 
 
 def reprojection_blur(image: np.ndarray, depth: np.ndarray, K: np.ndarray, T_mid: np.ndarray, T_start: np.ndarray,
@@ -59,7 +65,7 @@ def reprojection_blur(image: np.ndarray, depth: np.ndarray, K: np.ndarray, T_mid
     import cv2
 
     a, b = pixel_flow(depth, K, T_mid, T_start, T_end)
-    length = float(np.linalg.norm(b - a, axis=2).max())
+    length = float(np.hypot(b[..., 0] - a[..., 0], b[..., 1] - a[..., 1]).max())
     n = min(MAX_SAMPLES, int(np.ceil(length / SAMPLE_SPACING_PX)) + 1)
     if length == 0.0:
         return image
