@@ -213,8 +213,8 @@ def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | 
     cost = lambda p: solvers.chi2_3d(graph, p, extra)  # noqa: E731
     lm = lambda g, p: solvers.lm_3d(g, p, extra=extra)  # noqa: E731
 
-    def planar(name: str, options=None):
-        result = optimize_pose_graph_2d(project_to_se2(graph), name, options)
+    def planar(name: str, options=None, projected: PoseGraph2D | None = None):
+        result = optimize_pose_graph_2d(project_to_se2(graph) if projected is None else projected, name, options)
         return lm(graph, lift_to_se3(graph, result.poses)), result
 
     if method in ("lm", "gn"):
@@ -236,10 +236,11 @@ def optimize_3d(graph: PoseGraph3D, method: str = "default", rl_options: dict | 
     planar_candidates = {}
 
     def rl_stage():
-        why = _nothing_to_correct(project_to_se2(graph))
+        projected = project_to_se2(graph)
+        why = _nothing_to_correct(projected)
         if why:
             return stages.skip("rl+lm", why)
-        poses_rl, result = planar("rl+lm", {"steps": DEFAULT_RL_STEPS, **(rl_options or {})})
+        poses_rl, result = planar("rl+lm", {"steps": DEFAULT_RL_STEPS, **(rl_options or {})}, projected)
         stages.done("rl+lm", poses_rl)
         planar_candidates["rl+lm"] = result.cost
         return result.rl

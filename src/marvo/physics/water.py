@@ -220,6 +220,26 @@ def canonical_type(name: str) -> str:
     return canonical
 
 
+def transmission(beta: np.ndarray, rng: np.ndarray) -> np.ndarray:
+    """``exp(-beta rng)`` per channel: ``beta (S + (3,))`` (``WaterParams.beta_D`` at ``rng``), ``rng (S)`` metres.
+    Channel by channel: broadcasting the range over a trailing axis of 3 is several times slower."""
+    out = np.empty_like(beta)
+    for k in range(3):
+        out[..., k] = np.exp(-beta[..., k] * rng)
+    return out
+
+
+def daylight_backscatter(water: WaterParams, rng: np.ndarray) -> np.ndarray:
+    """Eq. 1's backscatter ``B_inf (1 - exp(-beta_B rng))`` float32 ``(S + (3,))`` at ranges ``rng (S)`` metres,
+    channel by channel (as ``transmission``)."""
+    r = np.asarray(rng, np.float32)
+    B_inf, beta_B = np.asarray(water.B_inf, np.float32), np.asarray(water.beta_B, np.float32)
+    out = np.empty(r.shape + (3,), np.float32)
+    for k in range(3):
+        out[..., k] = B_inf[k] * (1.0 - np.exp(-beta_B[k] * r))
+    return out
+
+
 def render_underwater(
     rgb_air: np.ndarray,
     rng_m: np.ndarray,
@@ -258,9 +278,7 @@ def render_underwater(
     beta = water.beta_D(rng_m)
     underwater = revised_formation(linear, rng_m, beta, *per_channel)
     if lit is not None:
-        t = np.empty_like(beta)
-        for k in range(3):  # per channel: faster than broadcasting the range over a trailing axis of 3
-            t[..., k] = np.exp(-beta[..., k] * rng_m)
+        t = transmission(beta, rng_m)
         underwater = underwater + np.asarray(lit["direct"], np.float32) * t + np.asarray(lit["backscatter"], np.float32)
     underwater = np.clip(underwater, 0.0, 1.0)
     if noise_rng is not None:

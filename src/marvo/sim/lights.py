@@ -102,12 +102,10 @@ def _attenuation(water, dist: np.ndarray) -> np.ndarray:
     """``exp(-beta_D(d) d)`` per channel, ``dist`` any shape -> shape + (3,); 1 without water."""
     if water is None:
         return np.ones(np.shape(dist) + (3,), np.float32)
+    from marvo.physics.water import transmission
+
     d = np.asarray(dist, np.float32)
-    beta = water.beta_D(d)
-    out = np.empty(d.shape + (3,), np.float32)
-    for k in range(3):
-        out[..., k] = np.exp(-beta[..., k] * d)
-    return out
+    return transmission(water.beta_D(d), d)
 
 
 def _beam(lamp: Lamp, to_point: np.ndarray, dist: np.ndarray) -> np.ndarray:
@@ -121,6 +119,17 @@ def _columns(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return a[..., 0], a[..., 1], a[..., 2]
 
 
+def _from_lamp(lamp: Lamp, x: np.ndarray, y: np.ndarray, z: np.ndarray):
+    """Points with coordinates ``x, y, z`` (camera frame, any one shape) seen from ``lamp``: the offsets
+    ``vx, vy, vz`` from it, the distance ``d`` (at least 1 mm) and the beam profile ``cos^m`` toward them."""
+    lx, ly, lz = np.asarray(lamp.position, np.float32)
+    vx, vy, vz = x - lx, y - ly, z - lz
+    d = np.maximum(np.sqrt(vx * vx + vy * vy + vz * vz), np.float32(1e-3))
+    ax, ay, az = lamp.axis.astype(np.float32)
+    beam = np.maximum((vx * ax + vy * ay + vz * az) / d, 0.0) ** np.float32(lamp.exponent)
+    return vx, vy, vz, d, beam
+
+
 def irradiance(lamps: tuple[Lamp, ...], points: np.ndarray, normals: np.ndarray, water=None) -> np.ndarray:
     """Irradiance ``(N, 3)`` the lamps give at surface points ``points (N, 3)`` with unit ``normals (N, 3)``,
     both in the camera frame, through ``water`` (a ``WaterParams``, or None for air)."""
@@ -128,12 +137,8 @@ def irradiance(lamps: tuple[Lamp, ...], points: np.ndarray, normals: np.ndarray,
     nx, ny, nz = _columns(normals)
     total = np.zeros(px.shape + (3,), np.float32)
     for lamp in lamps:
-        lx, ly, lz = np.asarray(lamp.position, np.float32)
-        vx, vy, vz = px - lx, py - ly, pz - lz
-        d = np.maximum(np.sqrt(vx * vx + vy * vy + vz * vz), np.float32(1e-3))
+        vx, vy, vz, d, beam = _from_lamp(lamp, px, py, pz)
         incidence = np.maximum(-(vx * nx + vy * ny + vz * nz) / d, 0.0)
-        ax, ay, az = lamp.axis.astype(np.float32)
-        beam = np.maximum((vx * ax + vy * ay + vz * az) / d, 0.0) ** np.float32(lamp.exponent)
         e = np.float32(lamp.power) * beam * incidence / (d * d)
         t = _attenuation(water, d)
         for k in range(3):
@@ -164,11 +169,7 @@ class HazeTable:
         f = np.zeros((len(rays), SAMPLES, 3), np.float32)
         rx, ry, rz = (c[:, None] for c in _columns(rays))
         for lamp in lamps:
-            lx, ly, lz = np.asarray(lamp.position, np.float32)
-            vx, vy, vz = s * rx - lx, s * ry - ly, s * rz - lz  # (N, S) sample points from the lamp
-            d = np.maximum(np.sqrt(vx * vx + vy * vy + vz * vz), np.float32(1e-3))
-            ax, ay, az = lamp.axis.astype(np.float32)
-            beam = np.maximum((vx * ax + vy * ay + vz * az) / d, 0.0) ** np.float32(lamp.exponent)
+            vx, vy, vz, d, beam = _from_lamp(lamp, s * rx, s * ry, s * rz)  # (N, S) sample points
             # scattering angle: light travels along v / d, the scattered light goes back along -ray
             phase = _hg(-(vx * rx + vy * ry + vz * rz) / d).astype(np.float32)
             e = np.float32(lamp.power) * beam * phase / (d * d)

@@ -382,14 +382,14 @@ def _lit_view(geo: dict, T_wc: np.ndarray, K: np.ndarray, water, rng, lamps: tup
                          sensor_gain=sensor_gain)
     W = np.ones(3, np.float32) if water is None else np.asarray(water.W, np.float32)
     illumination = lamp_e * gain
-    backscatter = haze * gain
-    # channel by channel: faster than broadcasting over a trailing axis of 3
-    for k in range(3):
+    for k in range(3):  # channel by channel: faster than broadcasting over a trailing axis of 3
         illumination[:, k] += daylight * W[k]
-        if water is not None:
-            backscatter[..., k] += np.float32(water.B_inf[k]) * (
-                1.0 - np.exp(-np.float32(water.beta_B[k]) * geo["water_range"]))
     illumination = illumination.reshape(height, width, 3)
+    backscatter = haze * gain
+    if water is not None:
+        from marvo.physics.water import daylight_backscatter
+
+        backscatter = backscatter + daylight_backscatter(water, geo["water_range"])
     if "snow_alpha" in effects:  # I = (1 - a) I_seabed + a S: the seabed's terms scale by 1 - a, S joins the haze
         a = effects["snow_alpha"][..., None].astype(np.float32)
         illumination = (1 - a) * illumination
@@ -468,18 +468,21 @@ def _scattered_formation(radiance: np.ndarray, rng_m: np.ndarray, water_r: np.nd
     scattering (``sim.forward_scatter``) before the backscatter is added: ``(clean (H, W, 3), beta (H, W, 3))``."""
     from marvo.sim.forward_scatter import forward_scatter, scattering_depth
 
+    from marvo.physics.water import daylight_backscatter, transmission
+
     r = np.asarray(water_r, np.float32)
     beta = water.beta_D(r)
+    t = transmission(beta, r)
     radiance = np.clip(np.asarray(radiance, np.float32), 0.0, 1.0)
-    W, B_inf, beta_B = (np.asarray(v, np.float32) for v in (water.W, water.B_inf, water.beta_B))
-    attenuated, backscatter = np.empty_like(radiance), np.empty_like(radiance)
-    for k in range(3):  # channel by channel: broadcasting the range over a trailing axis of 3 is several times slower
+    W = np.asarray(water.W, np.float32)
+    backscatter = daylight_backscatter(water, r)
+    attenuated = np.empty_like(radiance)
+    for k in range(3):  # channel by channel: broadcasting over a trailing axis of 3 is several times slower
         direct = radiance[..., k] * W[k]
-        haze = B_inf[k] * (1.0 - np.exp(-beta_B[k] * r))
         if lit is not None:
             direct = direct + np.asarray(lit["direct"][..., k], np.float32)
-            haze = haze + np.asarray(lit["backscatter"][..., k], np.float32)
-        attenuated[..., k] = direct * np.exp(-beta[..., k] * r)
-        backscatter[..., k] = haze
+        attenuated[..., k] = direct * t[..., k]
+    if lit is not None:
+        backscatter = backscatter + np.asarray(lit["backscatter"], np.float32)
     direct = forward_scatter(attenuated, scattering_depth(rng_m, beta, strength), fx, fy)
     return np.clip(direct + backscatter, 0.0, 1.0).astype(np.float32), beta
