@@ -220,8 +220,8 @@ def test_the_kept_haze_table_follows_the_water(scene):
     lamp_haze = first["backscatter"] - render_view(scene, T, K, W, H, water, lamps=light_rig("pair", 0.0))["backscatter"]
     other_haze = other["backscatter"] - render_view(scene, T, K, W, H, clearer, lamps=light_rig("pair", 0.0))["backscatter"]
     assert 0.3 < other_haze.mean() / lamp_haze.mean() < 0.7  # half the scattering, about half the lit haze
-    n = len(_HAZE_TABLES)
+    kept = set(_HAZE_TABLES)
     brighter = render_view(scene, T, K, W, H, with_gain(water, 2.0), lamps=lamps)
-    assert len(_HAZE_TABLES) == n  # the gain needs no new table
+    assert set(_HAZE_TABLES) == kept  # the gain needs no new table (a new one would change the keys, full or not)
     np.testing.assert_allclose(brighter["backscatter"] - render_view(scene, T, K, W, H, with_gain(water, 2.0),
                                lamps=light_rig("pair", 0.0))["backscatter"], 2.0 * lamp_haze, rtol=1e-4, atol=1e-7)
