@@ -212,6 +212,45 @@ def test_final_batch_joins_the_keyframes_frozen_at_different_times():
     assert off.refine() == {"final_batch": False}
 
 
+def test_the_metric_scale_profile_agrees_with_the_batchs_linearised_covariance():
+    """``scale_profile`` reads the metric scale's 1-sigma off the curvature of the batch's error along the mean
+    log-baseline (two more batches). Independently, the linearised batch's joint marginal covariance of the
+    log-baselines gives the variance of their mean, 1' S 1 / n^2: the two must agree."""
+    rng = np.random.default_rng(11)
+    imu = syn.imu_samples(0.0, 10.2)
+    t0, kf_dt = 2.0, 0.4
+    sm = KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3),
+                          SmootherConfig(lag_s=1.2, body_velocity_sigma=(0, 0, 0), scale_profile=True))
+    sm.initialise(0, KeyframeEstimate(t=t0, pose=syn.body_pose(t0), velocity=syn.velocity(t0)),
+                  z_meas=float(syn.position(t0)[2]), z_sigma=0.01)
+    times = np.arange(t0 + kf_dt, 10.0 + 1e-9, kf_dt)
+    prev_c = None
+    for k, t in enumerate(times, start=1):
+        t_prev = times[k - 2] if k > 1 else t0
+        pim = sm.new_preintegration()
+        preintegrate(pim, imu, t_prev, t)
+        R, u = syn.camera_relative(t_prev, t)
+        u = u + rng.normal(0.0, 0.01, 3)
+        c = VisualConstraint(kf_i=k - 1, kf_j=k, R_ij=R, u_ij=u / np.linalg.norm(u), sigma_rot=1e-3, sigma_dir=0.01)
+        if prev_c is not None:
+            c.log_ratio = float(np.log(_cam_baseline(t_prev, t) / _cam_baseline(times[k - 3] if k > 2 else t0, t_prev)))
+            c.log_ratio += rng.normal(0.0, 0.01)
+            c.ratio_sigma, c.previous_constraint = 0.01, id(prev_c)
+        sm.add_keyframe(k, float(t), pim, [c], z_meas=float(syn.position(t)[2]), z_sigma=0.01)
+        prev_c = c
+    info = sm.refine()
+    assert info["final_batch"] and 0 < info["scale_sigma"] < 1
+    values = gtsam.LevenbergMarquardtOptimizer(sm._history, sm._history_values).optimize()
+    keys = [k for k in sm._scale_pairs if values.exists(k)]
+    cov = gtsam.Marginals(sm._history, values).jointMarginalCovariance(gtsam.KeyVector(keys)).fullMatrix()
+    linearised = float(np.sqrt(cov.sum()) / len(keys))
+    profiled = sm.scale_profile(values)
+    assert profiled["scale_sigma"] == pytest.approx(linearised, rel=0.1)
+    assert profiled["scale_sigma"] == pytest.approx(info["scale_sigma"], rel=0.1)
+    assert abs(profiled["scale_offset"]) < 0.2 * profiled["scale_sigma"]  # the batch had converged
+    assert "scale_sigma" not in KeyframeSmoother(syn.T_BS_DOWN, preintegration_params(NOISE), np.zeros(3)).scale_profile(values)
+
+
 def _yaw_error_deg(sm, k):
     R_err = sm.estimates[k].pose.rotation().matrix() @ syn.body_pose(sm.estimates[k].t).rotation().matrix().T
     return float(np.degrees(np.arctan2(R_err[1, 0], R_err[0, 0])))

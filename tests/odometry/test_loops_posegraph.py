@@ -144,8 +144,8 @@ def test_a_loop_whose_inliers_lie_off_the_scene_distance_is_refused():
     T_ij = np.linalg.inv(Ti) @ Tj
     T_slid = np.linalg.inv(Ti) @ _camera(2.4, 0.0, np.pi, z=-5.0 + 0.38).matrix()
 
-    def matches(T, depth, n=200):
-        X = np.c_[rng.uniform(-0.3, 0.3, (n, 2)) * depth, depth + rng.normal(0, 0.02 * depth, n)]
+    def matches(T, depth, n=200, x=(-0.3, 0.3)):
+        X = np.c_[rng.uniform(*x, n) * depth, rng.uniform(-0.3, 0.3, n) * depth, depth + rng.normal(0, 0.02 * depth, n)]
         return _project(np.eye(4), X), _project(T, X) + rng.normal(0, 0.3, (n, 2))
 
     img = np.zeros((H, W), np.uint8)
@@ -156,9 +156,94 @@ def test_a_loop_whose_inliers_lie_off_the_scene_distance_is_refused():
     assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9) is None
     # where the drift allowed (3 % of 100 m) exceeds the estimate's offset, its length says nothing of the depths
     assert verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=100.0, distance_i=2.9) is not None
-    k0, k1 = matches(T_ij, 2.9)
+    # the true matches lie where both cameras see the seabed (the views overlap by 40 % of their width)
+    k0, k1 = matches(T_ij, 2.9, x=(0.2, 0.6))
     got = verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, cfg, path_m=30.0, distance_i=2.9)
     assert got is not None and off_deg(got[0][:3, 3]) < 1.0
+
+
+def test_overlap_boxes_hold_the_part_of_the_view_the_other_keyframe_sees():
+    """Two down-looking cameras 2.4 m apart over a seabed 2.9 m below see a strip W - f 2.4 / 2.9 = 60.7 px wide
+    in common (the full height): on the side of image i towards camera j, and on the other side of image j."""
+    from marvo.odometry.loop_closure import overlap_boxes
+
+    Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(2.4, 0.0, 0.0).matrix()
+    strip = W - K[0, 0] * 2.4 / 2.9
+    box_i, box_j, share = overlap_boxes(2.9, Ti, Tj, K, W, H, margin_px=0.0, step=1)
+    assert share == pytest.approx(strip / W, abs=0.01)
+    side = np.sign((np.linalg.inv(Ti) @ Tj)[0, 3])  # + when camera j lies along image i's +u
+    for box, towards in ((box_i, side), (box_j, -side)):
+        assert abs((box[2] - box[0]) - strip) <= 1.5 and (box[1], box[3]) == (0, H)
+        assert (box[2] == W) if towards > 0 else (box[0] == 0)
+    widened = overlap_boxes(2.9, Ti, Tj, K, W, H, margin_px=10.0, step=1)[0]
+    assert widened[2] - widened[0] == pytest.approx(box_i[2] - box_i[0] + 10, abs=1)
+    # keyframes a view apart share nothing
+    assert overlap_boxes(2.9, Ti, _camera(6.0, 0.0, 0.0).matrix(), K, W, H, margin_px=0.0) is None
+
+
+def test_a_cross_leg_loop_is_matched_inside_the_predicted_overlap_only():
+    """A learned matcher shown two views that overlap by a third matches the rest of each image as well. With
+    the matches outside the estimate's predicted overlap (here a consistent false set, as if the other camera
+    were 0.85 m away, 45 deg off the estimate's direction) the direction RANSAC takes the false set and the loop
+    is refused; matched inside the overlap only, the loop is the true one.
+    The images the matcher is given are the keyframes' with the outside filled by their mean colour."""
+    rng = np.random.default_rng(7)
+    Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(2.4, 0.0, np.pi).matrix()
+    T_ij = np.linalg.inv(Ti) @ Tj
+    T_false = np.linalg.inv(Ti) @ _camera(0.6, 0.6, np.pi).matrix()
+
+    def matches(T, x, n):
+        X = np.c_[rng.uniform(*x, n) * 2.9, rng.uniform(-0.4, 0.4, n) * 2.9, np.full(n, 2.9) + rng.normal(0, 0.02, n)]
+        return _project(np.eye(4), X), _project(T, X) + rng.normal(0, 0.3, (n, 2))
+
+    side = np.sign(T_ij[0, 3])
+    true0, true1 = matches(T_ij, (0.25 * side, 0.6 * side) if side > 0 else (0.6 * side, 0.25 * side), 60)
+    false0, false1 = matches(T_false, (-0.6, -0.2) if side > 0 else (0.2, 0.6), 200)
+    keep = lambda k: (k[:, 0] >= 0) & (k[:, 0] < W) & (k[:, 1] >= 0) & (k[:, 1] < H)  # noqa: E731
+    ok = keep(false0) & keep(false1)
+    k0, k1 = np.r_[true0, false0[ok]], np.r_[true1, false1[ok]]
+    img = rng.integers(0, 255, (H, W), np.uint8)
+
+    class Seen(_GivenMatches):
+        def match(self, img0, img1):
+            self.images = (img0, img1)
+            return super().match(img0, img1)
+
+    off_deg = lambda t: np.degrees(np.arccos(t @ T_ij[:3, 3] / np.linalg.norm(t) / np.linalg.norm(T_ij[:3, 3])))  # noqa: E731
+    # the structure check and the yaw search are other tests'; here only the masking acts
+    cfg = LoopConfig(max_structure_ratio=1e9, rotation="estimate")
+    whole = verify_loop(img, img, Ti, Tj, _GivenMatches(k0, k1), K, LoopConfig(max_structure_ratio=1e9, rotation="estimate",
+                        mask_outside_overlap=False), path_m=10.0, distance_i=2.9)
+    assert whole is None
+    seen = Seen(k0, k1)
+    got = verify_loop(img, img, Ti, Tj, seen, K, cfg, path_m=10.0, distance_i=2.9)
+    assert got is not None and off_deg(got[0][:3, 3]) < 1.0
+    given_i = seen.images[0]
+    outside = given_i[:, :40] if side > 0 else given_i[:, -40:]
+    assert np.all(outside == outside.flat[0]) and not np.array_equal(given_i, img)
+
+
+def test_a_loop_across_a_narrow_strip_keeps_the_estimates_rotation():
+    """Views 3.0 m apart over a seabed 2.9 m below share a strip 36 px wide (22 % of the view): across it a turn
+    about the optical axis looks like a sideways shift, so the loop keeps the estimate's rotation (here 1 deg off
+    the truth) instead of measuring its yaw; with ``min_yaw_overlap`` 0 the yaw is measured."""
+    rng = np.random.default_rng(9)
+    Ti, Tj = _camera(0.0, 0.0, 0.0).matrix(), _camera(3.2, 0.0, np.pi).matrix()
+    T_ij = np.linalg.inv(Ti) @ Tj
+    Tj_est = _camera(3.2, 0.0, np.pi + np.radians(1.0)).matrix()
+    offset, half = abs(T_ij[0, 3]) / 2.9, W / 2 / K[0, 0]  # in units of the seabed's distance
+    assert (2 * half - offset) / (2 * half) == pytest.approx(0.22, abs=0.01)
+    x = np.sort([np.sign(T_ij[0, 3]) * (offset - half + 0.03), np.sign(T_ij[0, 3]) * (half - 0.03)])
+    X = np.c_[rng.uniform(*x, 80) * 2.9, rng.uniform(-0.4, 0.4, 80) * 2.9, np.full(80, 2.9) + rng.normal(0, 0.02, 80)]
+    k0, k1 = _project(np.eye(4), X), _project(T_ij, X) + rng.normal(0, 0.3, (80, 2))
+    img = np.zeros((H, W), np.uint8)
+    R_est = (np.linalg.inv(Ti) @ Tj_est)[:3, :3]
+    kept = verify_loop(img, img, Ti, Tj_est, _GivenMatches(k0, k1), K, LoopConfig(max_structure_ratio=1e9), path_m=10.0,
+                       distance_i=2.9)
+    assert kept is not None and np.allclose(kept[0][:3, :3], R_est)
+    measured = verify_loop(img, img, Ti, Tj_est, _GivenMatches(k0, k1), K,
+                           LoopConfig(max_structure_ratio=1e9, min_yaw_overlap=0.0), path_m=10.0, distance_i=2.9)
+    assert measured is not None and not np.allclose(measured[0][:3, :3], R_est)
 
 
 def test_odometry_edges_take_the_gyro_rotation_sigma_with_an_imu():

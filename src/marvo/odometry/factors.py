@@ -209,6 +209,21 @@ def scale_ratio_factor(key_a: int, key_b: int, log_ratio: float, noise: gtsam.no
     return gtsam.CustomFactor(noise, [key_a, key_b], error)
 
 
+def mean_log_baseline_factor(keys: list[int], target: float, noise: gtsam.noiseModel.Base) -> gtsam.CustomFactor:
+    """mean(lambda_k) = target: the visual factors' log-baselines held on average, which holds the metric scale of
+    the whole dive and leaves its shape free (``KeyframeSmoother.scale_profile``)."""
+    n = len(keys)
+    d = np.array([[1.0 / n]])
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H):
+        if H is not None:
+            for k in range(n):
+                H[k] = d
+        return np.array([np.mean([values.atVector(key)[0] for key in this.keys()]) - target])
+
+    return gtsam.CustomFactor(noise, list(keys), error)
+
+
 def huber(base: gtsam.noiseModel.Base, k: float = 1.345) -> gtsam.noiseModel.Base:
     """Huber-robust wrapper: residuals past k sigmas grow linearly (outlier matches, pressure spikes)."""
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(k), base)

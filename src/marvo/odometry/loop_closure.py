@@ -91,6 +91,20 @@ class LoopConfig:
     # 9-10 deg off in direction: SE(3) ATE 0.070 -> 0.103 m (docs/odometry.md, "Loops whose matches slid along
     # the baseline")
     max_structure_ratio: float = 1.5
+    # a revisit across survey legs overlaps by a third of the view, and a learned matcher shown the whole of both
+    # images matches the rest as well, wrongly: on the bench's 60 s 7C survey (seed 3) 1-17 % of its matches
+    # on such candidates were within 3 px of the truth, 1 candidate of 20 verified. Each image is therefore
+    # matched with what lies outside the estimate's predicted overlap (keyframe i's scene plane seen from j,
+    # widened by this margin and by the drift allowed, ``drift_per_path``) filled with its mean colour, and
+    # matches there are dropped: 52-90 % within 3 px, 20 of 20 verified (docs/odometry.md, "Loops across
+    # survey legs: the predicted overlap")
+    mask_outside_overlap: bool = True
+    overlap_margin_px: float = 16.0  # px: the least the predicted overlap is widened by, each side
+    # "yaw": a loop whose views overlap by less than this share (predicted, as for the mask) keeps the estimate's
+    # rotation. Across a narrow strip a turn about the optical axis looks like a sideways shift: on that survey the
+    # two loops over 1 deg off (2.0 and 4.0 deg) were the two at 16 % overlap, of 34 (docs/odometry.md, "Loops
+    # across survey legs: the predicted overlap")
+    min_yaw_overlap: float = 0.25
 
 
 @dataclass
@@ -169,6 +183,51 @@ def predicted_overlap(distance_i: float, T_i: np.ndarray, T_j: np.ndarray, K: np
     camera i at z-distance ``distance_i`` (its points' median depth): whether a revisit can be one."""
     _, _, rays = _grid_rays(K, width, height, step)
     return seen_share(rays * distance_i, T_i, T_j, K, width, height)
+
+
+def overlap_boxes(distance_i: float, T_i: np.ndarray, T_j: np.ndarray, K: np.ndarray, width: int, height: int,
+                  margin_px: float, lens=None, step: int = 8):
+    """The boxes ``(x0, y0, x1, y1)`` of image i and image j (raw pixels) that hold the part of keyframe i's view
+    that keyframe j sees by the estimated poses (a scene plane facing camera i at z-distance ``distance_i``),
+    each widened by ``margin_px`` and clipped to the image, and that part's share of view i; None when j sees
+    none of it. ``lens`` (a ``LensDistortion``) for a camera that is not pinhole."""
+    v, u = np.mgrid[step // 2:height:step, step // 2:width:step]
+    raw_i = np.c_[u.ravel(), v.ravel()].astype(np.float64)
+    pin_i = raw_i if lens is None else lens.undistort(raw_i)
+    X = np.c_[pin_i, np.ones(len(pin_i))] @ np.linalg.inv(K).T * distance_i
+    T_ji = np.linalg.inv(T_j) @ T_i
+    q = (X @ T_ji[:3, :3].T + T_ji[:3, 3]) @ K.T
+    front = q[:, 2] > 1e-6
+    raw_i, q = raw_i[front], q[front]
+    raw_j = q[:, :2] / q[:, 2:]
+    if lens is not None:
+        raw_j = lens.distort(raw_j)
+    # pixel centres at integer coordinates: the image spans -0.5 .. size - 0.5
+    inside = (raw_j[:, 0] >= -0.5) & (raw_j[:, 0] < width - 0.5) & (raw_j[:, 1] >= -0.5) & (raw_j[:, 1] < height - 0.5)
+    if inside.sum() < 3:
+        return None
+
+    def box(pts):
+        # each grid point stands for the step x step pixels around it; the box's end is exclusive
+        pts = np.round(pts, 6)  # a point on a pixel's edge stays on it
+        lo, hi = np.floor(pts.min(0) - margin_px - (step - 1) / 2), np.floor(pts.max(0) + margin_px + (step - 1) / 2) + 1
+        return (int(max(lo[0], 0)), int(max(lo[1], 0)), int(min(hi[0], width)), int(min(hi[1], height)))
+
+    return box(raw_i[inside]), box(raw_j[inside]), float(inside.sum()) / float(len(front))
+
+
+def _outside_filled(image: np.ndarray, box) -> np.ndarray:
+    """``image`` with everything outside ``box`` set to its mean colour (an area without texture to match)."""
+    x0, y0, x1, y1 = box
+    out = np.empty_like(image)
+    out[...] = image.reshape(-1, *image.shape[2:]).mean(0).astype(image.dtype)
+    out[y0:y1, x0:x1] = image[y0:y1, x0:x1]
+    return out
+
+
+def _in_box(points: np.ndarray, box) -> np.ndarray:
+    x0, y0, x1, y1 = box
+    return (points[:, 0] >= x0) & (points[:, 0] < x1) & (points[:, 1] >= y0) & (points[:, 1] < y1)
 
 
 def scene_distances(kf, kf_T_cam: np.ndarray) -> np.ndarray | None:
@@ -268,20 +327,33 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
     """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate
     (``path_m``: the estimate's path length between the two keyframes, whose drift the direction check allows;
     ``distance_i``: keyframe i's median scene z-distance at the estimate's scale, ``scene_distances``, which
-    the loop's triangulated inliers must agree with; no such check without it).
+    the loop's triangulated inliers must agree with, and with which each image is matched only inside the
+    estimate's predicted overlap, ``cfg.mask_outside_overlap``; neither without it).
 
-    ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole. A matcher that is not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's
-    next leg) upside down: image j is then matched turned by 180 deg and its keypoints turned back."""
+    ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole. A matcher that is
+    not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's next leg) upside down:
+    image j is then matched turned by 180 deg and its keypoints turned back."""
     T_est = np.linalg.inv(T_i) @ T_j
+    boxes, share = None, None
+    if cfg.mask_outside_overlap and distance_i is not None and distance_i > 0:
+        margin = max(cfg.overlap_margin_px, K[0, 0] * cfg.drift_per_path * path_m / distance_i)
+        found = overlap_boxes(distance_i, T_i, T_j, K, img_i.shape[1], img_i.shape[0], margin, lens)
+        if found is None:
+            return None
+        *boxes, share = found
+        img_i, img_j = _outside_filled(img_i, boxes[0]), _outside_filled(img_j, boxes[1])
     turn = not getattr(matcher, "rotation_invariant", True) and abs(np.degrees(np.arctan2(T_est[1, 0], T_est[0, 0]))) > 90.0
     m = matcher.match(img_i, np.ascontiguousarray(np.rot90(img_j, 2)) if turn else img_j)
     k0, k1 = np.asarray(m["keypoints0"], float), np.asarray(m["keypoints1"], float)
     if turn:
         k1 = np.array([img_j.shape[1] - 1, img_j.shape[0] - 1], float) - k1
+    if boxes is not None:
+        keep = _in_box(k0, boxes[0]) & _in_box(k1, boxes[1])
+        k0, k1 = k0[keep], k1[keep]
     if lens is not None:
         k0, k1 = lens.undistort(k0), lens.undistort(k1)
     yaw_axis_j = sigma_yaw = None
-    if cfg.rotation == "yaw":
+    if cfg.rotation == "yaw" and (share is None or share >= cfg.min_yaw_overlap):
         # R = R_ij^T = R_Wj^T Rz(psi)^T R_Wi = R_est Rot(a_i, -psi), a_i the world's up in camera i
         found = rotation_about_axis(k0, k1, T_est[:3, :3].T, T_i[2, :3], K, np.radians(cfg.max_yaw_correction_deg),
                                     np.radians(cfg.yaw_step_deg))

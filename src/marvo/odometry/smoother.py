@@ -15,8 +15,8 @@ import gtsam
 import numpy as np
 
 from marvo.io.units import STANDARD_GRAVITY_M_S2
-from marvo.odometry.factors import (body_velocity_factor, depth_factor, huber, rotation_factor, scale_ratio_factor,
-                                    stationary_factor, visual_factor)
+from marvo.odometry.factors import (body_velocity_factor, depth_factor, huber, mean_log_baseline_factor, rotation_factor,
+                                    scale_ratio_factor, stationary_factor, visual_factor)
 from marvo.odometry.lie import axis_information
 
 log = logging.getLogger(__name__)
@@ -123,6 +123,12 @@ class SmootherConfig:
     # the trajectory jumped at each boundary (docs/odometry.md, "Keyframes frozen at different times");
     final_batch: bool = True  # so at the end of the dive Levenberg-Marquardt runs over every factor the window held
     final_batch_iterations: int = 20  # at most; 4-15 were needed on the dives measured
+    # after the final batch, how well the dive's factors fix its metric scale: the batch is solved again with
+    # the mean log-baseline held at +-scale_profile_step, and the curvature of its error gives the scale's
+    # 1-sigma (summary.json's final_batch.scale_sigma; docs/odometry.md, "Metric scale within its own
+    # uncertainty"). Two more batches, each with one factor on every baseline: off by default
+    scale_profile: bool = False
+    scale_profile_step: float = 0.01  # the mean log-baseline's offset, each way, of those two batches (0.01: 1 % of scale)
 
 
 class KeyframeSmoother:
@@ -374,8 +380,42 @@ class KeyframeSmoother:
         if not after < before:
             return {"final_batch": False, "error_before": before, "error_after": after}
         self._read_back(values)
-        return {"final_batch": True, "error_before": before, "error_after": after,
-                "iterations": int(result.iterations()), "ms": (time.perf_counter() - t0) * 1e3}
+        out = {"final_batch": True, "error_before": before, "error_after": after,
+               "iterations": int(result.iterations()), "ms": (time.perf_counter() - t0) * 1e3}
+        if self.cfg.scale_profile:
+            out.update(self.scale_profile(values))
+        return out
+
+    def scale_profile(self, values: gtsam.Values) -> dict:
+        """The metric scale's uncertainty at the batch solution ``values``: the batch solved again with the mean
+        of every log-baseline held at log(1 -+ step) from its value there. GTSAM's error is chi2 / 2, so its
+        second difference over the step is 1 / sigma^2 of the scale (a factor, 1 = the estimate's); ``scale_offset``
+        is where the parabola through the three errors has its minimum (near 0 when the batch converged)."""
+        keys = [k for k in self._scale_pairs if values.exists(k)]
+        if not self.use_imu or len(keys) < 2:
+            return {}
+        step = self.cfg.scale_profile_step
+        base = float(np.mean([values.atVector(k)[0] for k in keys]))
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(max(self.cfg.final_batch_iterations, 50))
+        params.setRelativeErrorTol(1e-10)
+        params.setAbsoluteErrorTol(1e-10)
+        e0 = float(self._history.error(values))
+        errors = []
+        for sign in (-1.0, 1.0):
+            graph = gtsam.NonlinearFactorGraph(self._history)
+            graph.add(mean_log_baseline_factor(keys, base + np.log1p(sign * step), gtsam.noiseModel.Isotropic.Sigma(1, 1e-6)))
+            try:
+                errors.append(float(self._history.error(gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize())))
+            except RuntimeError as err:
+                log.warning("metric scale profile skipped: %s", err)
+                return {}
+        curvature = (errors[0] + errors[1] - 2.0 * e0) / step**2
+        if not curvature > 0:
+            return {"scale_sigma": float("inf")}
+        return {"scale_sigma": float(1.0 / np.sqrt(curvature)),
+                "scale_offset": float((errors[0] - errors[1]) / (2.0 * step) / curvature),
+                "scale_profile_errors": [errors[0] - e0, 0.0, errors[1] - e0]}
 
     def _read_back(self, est: gtsam.Values) -> None:
         for key in est.keys():
