@@ -50,9 +50,18 @@ def test_generated_dive_gets_a_pose_per_frame_and_bounded_error(tmp_path):
     t0, xyz0, q0 = read_tum(out / "keyframes.tum")
     t1, xyz1, q1 = read_tum(tmp_path / "replay" / "keyframes.tum")
     np.testing.assert_allclose(xyz1, xyz0, atol=1e-6)
+    # no two keyframes of a 6 s dive are the 15 s apart a loop candidate needs
+    from marvo.eval.loop_check import candidate_check
+
+    assert candidate_check(seq, out) == []
     (out / "summary.json").unlink()
     try:
         replay_loops(seq, out, tmp_path / "replay2")
         raise AssertionError("a run folder without summary.json was taken")
     except MarvoError as err:
         assert "summary.json" in str(err) and "--no-pgo" in str(err)
+    try:
+        candidate_check(seq, out)
+        raise AssertionError("a run folder without summary.json was taken")
+    except MarvoError as err:
+        assert "summary.json" in str(err) and "--candidates" in str(err)

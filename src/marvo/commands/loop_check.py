@@ -5,12 +5,17 @@ with ORB at three ratio bounds and prints the matches, inliers and direction err
 ``python -m marvo.commands.loop_check SEQ --run RUN`` prints each loop edge of a ``marvo run`` folder against
 the ground truth; ``python -m marvo.commands.loop_check SEQ --replay RUN --out OUT [--config FILE]`` runs the
 loop search and the pose-graph optimisation again on the keyframes of a ``marvo run ... --no-pgo`` folder, with
-the settings of FILE (as ``marvo run --config``), and prints ATE, loops, precision and recall.
+the settings of FILE (as ``marvo run --config``), and prints ATE, loops, precision and recall;
+``python -m marvo.commands.loop_check SEQ --candidates RUN [--config FILE]`` matches and verifies every loop
+candidate of a run's keyframes that truly shares 20 % of the view, and prints the share of its matches within
+3 px of the truth.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+
+import numpy as np
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -22,8 +27,30 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--run", default=None, help="a `marvo run` output folder: check its loop edges")
     p.add_argument("--replay", default=None, help="a `marvo run --no-pgo` output folder: close its loops again")
     p.add_argument("--out", default=None, help="with --replay: the folder for the replayed keyframes and pose graphs")
-    p.add_argument("--config", default=None, help="with --replay: odometry settings (YAML, as marvo run --config)")
+    p.add_argument("--candidates", default=None, help="a `marvo run` output folder: match and verify every loop "
+                   "candidate of its keyframes that truly shares 20 %% of the view, against the truth")
+    p.add_argument("--config", default=None, help="with --replay or --candidates: odometry settings (YAML, as marvo run --config)")
     a = p.parse_args(argv)
+    if a.candidates is not None:
+        from marvo.errors import MarvoError
+        from marvo.eval.loop_check import candidate_check
+        from marvo.odometry.config import read_config
+
+        try:
+            rows = candidate_check(a.sequence, a.candidates, read_config(a.config) if a.config else None)
+        except MarvoError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        fmt = lambda v: "n/a" if v is None else f"{100 * v:.0f} %"  # noqa: E731
+        for r in rows:
+            print(f"candidate {r['keyframes']}: covisibility {r['covisibility']:.2f}, predicted {fmt(r['predicted_share'])}, "
+                  f"{r['matches']} matches, {fmt(r['within_3px'])} within 3 px, {'verified' if r['verified'] else 'refused'}")
+        shares = [r["within_3px"] for r in rows if r["within_3px"] is not None]
+        if shares:
+            q = np.percentile(shares, [10, 50, 90])
+            print(f"{len(rows)} candidates: {sum(r['verified'] for r in rows)} verified; matches within 3 px: median "
+                  f"{100 * q[1]:.0f} %, 10th-90th percentile {100 * q[0]:.0f}-{100 * q[2]:.0f} %")
+        return 0
     if a.replay is not None:
         from marvo.errors import MarvoError
         from marvo.eval.loop_check import replay_loops

@@ -168,6 +168,67 @@ def keyframes_of_log(rows: list[dict]):
                            frames=[int(r["frame"]) for r in rows], constraints=constraints)
 
 
+def candidate_check(sequence_path, run_dir, cfg=None, min_covisibility: float = 0.2) -> list[dict]:
+    """Every loop candidate of a finished run's keyframes (the position gate only) whose views truly share at
+    least ``min_covisibility``, matched and verified as the loop search does with the settings of ``cfg`` (an
+    ``OdometryConfig``) and the run's matcher: per candidate the keyframes, the true covisibility, the share
+    the estimate predicts, the matches, their share within 1 and 3 px of where the true depth and poses put
+    them, and whether the loop was verified."""
+    from marvo.eval.frontend_check import reprojection_error_px
+    from marvo.eval.trajectory import load_trajectory
+    from marvo.io.sequence import Sequence
+    from marvo.odometry.config import OdometryConfig
+    from marvo.odometry.estimator import _thumbnail, load_matcher
+    from marvo.odometry.loop_closure import candidate_pairs, loop_matches, scene_distances, verify_loop
+    from marvo.odometry.preprocess import preprocessor_for
+    from marvo.odometry.sensors import camera_calibration, lens_distortion
+
+    cfg = cfg or OdometryConfig()
+    run = Path(run_dir)
+    for name in ("keyframes.tum", "log.jsonl", "summary.json"):
+        if not (run / name).is_file():
+            raise MarvoError(f"{run / name}: missing; --candidates takes the folder of a finished `marvo run`")
+    rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines()]
+    kf = keyframes_of_log(rows)
+    _, T_est = load_trajectory(run / "keyframes.tum")
+    matcher = load_matcher(json.loads((run / "summary.json").read_text())["matcher"], cfg.learned)
+    if hasattr(matcher, "with_ratio"):
+        matcher = matcher.with_ratio(cfg.loops.classical_ratio)
+    if getattr(matcher, "encoding", "pair") != "pair":
+        matcher = matcher.with_joint_encoding()
+    prepare = preprocessor_for(matcher)
+    seq = Sequence.open(sequence_path)
+    out = []
+    try:
+        K, lens = camera_calibration(seq)[0], lens_distortion(seq)
+        T = seq.groundtruth_camera_poses(np.asarray(kf.times))
+        images = [prepare(seq.image(f)) for f in kf.frames]
+        thumbs = [_thumbnail(im) for im in images]
+        distances = scene_distances(kf, T_est)
+        flown = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(T_est[:, :3, 3], axis=0), axis=1))]
+        everything = LoopConfig(**{**vars(cfg.loops), "max_candidates": 10**6, "min_predicted_overlap": 0.0})
+        for _, i, j in candidate_pairs(T_est[:, :3, 3], np.asarray(kf.times), thumbs, everything):
+            depth_i = seq.depth(kf.frames[i])
+            covis = covisibility(depth_i, T[i], T[j], K)
+            if covis < min_covisibility:
+                continue
+            distance_i = None if distances is None else float(distances[i])
+            args = (images[i], images[j], T_est[i], T_est[j], matcher, K, cfg.loops, lens, float(flown[j] - flown[i]), distance_i)
+            found = loop_matches(*args)
+            row = {"keyframes": (int(i), int(j)), "covisibility": covis, "predicted_share": None if found is None else found[2],
+                   "matches": 0 if found is None else len(found[0]), "within_1px": None, "within_3px": None}
+            if found is not None and len(found[0]):
+                err = reprojection_error_px(found[0], found[1], depth_i, np.linalg.inv(T[j]) @ T[i], K)
+                ok = np.isfinite(err)
+                if ok.any():
+                    row["within_1px"], row["within_3px"] = float(np.mean(err[ok] < 1.0)), float(np.mean(err[ok] < 3.0))
+            row["verified"] = found is not None and verify_loop(*args, matches=found) is not None
+            out.append(row)
+    finally:
+        seq.close()
+    return out
+
+
 def replay_loops(sequence_path, run_dir, out_dir, cfg=None) -> dict:
     """The loop search and pose-graph optimisation of ``marvo run`` again on a finished run's keyframes (a
     ``--no-pgo`` run: ``RUN/keyframes.tum``, ``RUN/log.jsonl``, its matcher from ``RUN/summary.json``), with the

@@ -92,11 +92,11 @@ class LoopConfig:
     # the baseline")
     max_structure_ratio: float = 1.5
     # a revisit across survey legs overlaps by a third of the view, and a learned matcher shown the whole of both
-    # images matches the rest as well, wrongly: on the bench's 60 s 7C survey (seed 3) 1-17 % of its matches
-    # on such candidates were within 3 px of the truth, 1 candidate of 20 verified. Each image is therefore
+    # images matches the rest as well, wrongly: on the bench's 60 s 7C survey (seed 3) a median 6 % of its
+    # matches on such candidates were within 3 px of the truth, 5 of 46 verified. Each image is therefore
     # matched with what lies outside the estimate's predicted overlap (keyframe i's scene plane seen from j,
     # widened by this margin and by the drift allowed, ``drift_per_path``) filled with its mean colour, and
-    # matches there are dropped: 52-90 % within 3 px, 20 of 20 verified (docs/odometry.md, "Loops across
+    # matches there are dropped: a median 60 % within 3 px, 40 of 46 verified (docs/odometry.md, "Loops across
     # survey legs: the predicted overlap")
     mask_outside_overlap: bool = True
     overlap_margin_px: float = 16.0  # px: the least the predicted overlap is widened by, each side
@@ -321,18 +321,15 @@ def _structure_ratio(k0: np.ndarray, k1: np.ndarray, R: np.ndarray, t: np.ndarra
     return float(np.median(d0[ok])) * length / distance_i
 
 
-def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
-                cfg: LoopConfig, lens=None, path_m: float = 0.0,
-                distance_i: float | None = None) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate
-    (``path_m``: the estimate's path length between the two keyframes, whose drift the direction check allows;
-    ``distance_i``: keyframe i's median scene z-distance at the estimate's scale, ``scene_distances``, which
-    the loop's triangulated inliers must agree with, and with which each image is matched only inside the
-    estimate's predicted overlap, ``cfg.mask_outside_overlap``; neither without it).
-
-    ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole. A matcher that is
-    not rotation invariant sees a revisit in the opposite heading (a lawn-mower survey's next leg) upside down:
-    image j is then matched turned by 180 deg and its keypoints turned back."""
+def loop_matches(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
+                 cfg: LoopConfig, lens=None, path_m: float = 0.0, distance_i: float | None = None):
+    """The matches a loop candidate is verified with: ``(k0, k1, share)``, raw pixels of images i and j, and the
+    share of view i that view j sees by the estimate (None without ``distance_i``); None when the estimate
+    predicts no overlap at all. With ``distance_i`` (keyframe i's median scene z-distance at the estimate's
+    scale) and ``cfg.mask_outside_overlap`` each image is matched only inside the predicted overlap
+    (``overlap_boxes``). A matcher that is not rotation invariant sees a revisit in the opposite heading (a
+    lawn-mower survey's next leg) upside down: image j is then matched turned by 180 deg and its keypoints
+    turned back."""
     T_est = np.linalg.inv(T_i) @ T_j
     boxes, share = None, None
     if cfg.mask_outside_overlap and distance_i is not None and distance_i > 0:
@@ -350,6 +347,25 @@ def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.n
     if boxes is not None:
         keep = _in_box(k0, boxes[0]) & _in_box(k1, boxes[1])
         k0, k1 = k0[keep], k1[keep]
+    return k0, k1, share
+
+
+def verify_loop(img_i: np.ndarray, img_j: np.ndarray, T_i: np.ndarray, T_j: np.ndarray, matcher, K: np.ndarray,
+                cfg: LoopConfig, lens=None, path_m: float = 0.0, distance_i: float | None = None,
+                matches=None) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """(T_ij, information, inliers) if the two keyframe images agree with each other and with the estimate
+    (``path_m``: the estimate's path length between the two keyframes, whose drift the direction check allows;
+    ``distance_i``: keyframe i's median scene z-distance at the estimate's scale, ``scene_distances``, which
+    the loop's triangulated inliers must agree with, and with which each image is matched only inside the
+    estimate's predicted overlap; neither without it). ``matches``: ``loop_matches``'s answer for these images,
+    when already computed.
+
+    ``lens`` (a ``LensDistortion``) undistorts the matches of a camera that is not pinhole."""
+    found = matches if matches is not None else loop_matches(img_i, img_j, T_i, T_j, matcher, K, cfg, lens, path_m, distance_i)
+    if found is None:
+        return None
+    k0, k1, share = found
+    T_est = np.linalg.inv(T_i) @ T_j
     if lens is not None:
         k0, k1 = lens.undistort(k0), lens.undistort(k1)
     yaw_axis_j = sigma_yaw = None
