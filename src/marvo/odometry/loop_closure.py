@@ -181,8 +181,8 @@ def predicted_overlap(distance_i: float, T_i: np.ndarray, T_j: np.ndarray, K: np
                       step: int = 16) -> float:
     """The share of keyframe i's view that keyframe j sees, by the estimated poses, for a scene plane facing
     camera i at z-distance ``distance_i`` (its points' median depth): whether a revisit can be one."""
-    _, _, rays = _grid_rays(K, width, height, step)
-    return seen_share(rays * distance_i, T_i, T_j, K, width, height)
+    found = overlap_boxes(distance_i, T_i, T_j, K, width, height, 0.0, step=step)
+    return 0.0 if found is None else found[2]
 
 
 def overlap_boxes(distance_i: float, T_i: np.ndarray, T_j: np.ndarray, K: np.ndarray, width: int, height: int,
