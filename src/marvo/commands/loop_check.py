@@ -69,8 +69,10 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.run is not None:
         for r in loop_edge_errors(a.sequence, a.run):
+            direction = "n/a" if r["direction_error_deg"] is None else f"{r['direction_error_deg']:.2f} deg"
+            covis = "n/a" if r["covisibility"] is None else f"{100 * r['covisibility']:.0f} %"
             print(f"loop {r['keyframes']}: rotation error {r['rotation_error_deg']:.2f} deg, "
-                  f"translation error {r['translation_error_m']:.3f} m")
+                  f"translation error {r['translation_error_m']:.3f} m, direction error {direction}, covisibility {covis}")
         return 0
     for r in revisit_check(a.sequence, a.pairs):
         cells = "  ".join(f"ratio {k}: {v[0]} matches, {v[1]} inliers, dir err "

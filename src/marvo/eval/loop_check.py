@@ -67,24 +67,37 @@ def _loop_edges(graph, times: dict, gap: float) -> list[tuple[int, int, np.ndarr
 
 
 def loop_edge_errors(sequence_path, run_dir) -> list[dict]:
-    """Each loop edge of a run (``RUN/pose_graph.g2o``, keyframe times from ``RUN/log.jsonl``) against the
-    ground truth: rotation error (deg) and translation error (m) of the edge's relative pose."""
+    """Each loop edge of a run (``RUN/pose_graph.g2o``, keyframe times and frames from ``RUN/log.jsonl``) against
+    the ground truth: rotation error (deg), translation error (m) and direction error (deg; None for a revisit
+    under ``LoopConfig.min_baseline_for_direction_m``) of the edge's relative pose, and the share of the older
+    keyframe's view that the newer one truly sees (``covisibility``, from the dive's depth)."""
     from marvo.io.posegraph import read_pose_graph
     from marvo.io.sequence import Sequence
+    from marvo.odometry.sensors import camera_calibration
 
     run = Path(run_dir)
-    times = {r["keyframe"]: r["t"] for r in map(json.loads, (run / "log.jsonl").read_text().splitlines())}
+    log_rows = [json.loads(line) for line in (run / "log.jsonl").read_text().splitlines() if line.strip()]
+    times = {r["keyframe"]: r["t"] for r in log_rows}
+    frames = {r["keyframe"]: r["frame"] for r in log_rows}
     graph = read_pose_graph(run / "pose_graph.g2o")
     ids = [int(v) for v in graph.ids]
     seq = Sequence.open(sequence_path)
-    # one ground-truth lookup for every keyframe the loops touch
-    T_gt = seq.groundtruth_camera_poses([times[i] for i in ids])
-    rows = []
-    for a, b, T_meas in _loop_edges(graph, times, LoopConfig.min_time_gap_s):
-        T_true = np.linalg.inv(T_gt[a]) @ T_gt[b]
-        rows.append({"keyframes": (ids[a], ids[b]), "rotation_error_deg": rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]),
-                     "translation_error_m": float(np.linalg.norm(T_true[:3, 3] - T_meas[:3, 3]))})
-    seq.close()
+    try:
+        K = camera_calibration(seq)[0]
+        # one ground-truth lookup for every keyframe the loops touch
+        T_gt = seq.groundtruth_camera_poses([times[i] for i in ids])
+        rows = []
+        for a, b, T_meas in _loop_edges(graph, times, LoopConfig.min_time_gap_s):
+            T_true = np.linalg.inv(T_gt[a]) @ T_gt[b]
+            aimed = np.linalg.norm(T_true[:3, 3]) >= LoopConfig.min_baseline_for_direction_m
+            depth = seq.depth(frames[ids[a]])
+            rows.append({"keyframes": (ids[a], ids[b]),
+                         "rotation_error_deg": rotation_angle_deg(T_true[:3, :3].T @ T_meas[:3, :3]),
+                         "translation_error_m": float(np.linalg.norm(T_true[:3, 3] - T_meas[:3, 3])),
+                         "direction_error_deg": angle_between_deg(T_meas[:3, 3], T_true[:3, 3]) if aimed else None,
+                         "covisibility": None if depth is None else covisibility(depth, T_gt[a], T_gt[b], K)})
+    finally:
+        seq.close()
     return rows
 
 
