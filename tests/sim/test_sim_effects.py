@@ -155,6 +155,27 @@ def test_snow_particles_are_the_same_whatever_the_view_asks_for():
     assert one.sum() == pytest.approx(500, abs=4 * np.sqrt(500))  # the density, within 4 Poisson sigma
 
 
+def test_snow_cubes_kept_from_earlier_frames_give_the_draws_of_a_cold_start():
+    """Each cube's particles are kept for the next frames (``snow._cube_classes``), keyed by how many size
+    classes the view asks of it: a view that asks a cube for fewer classes, then one that asks it for all,
+    must get what a cold start gives, array for array."""
+    from marvo.sim import snow as snow_module
+
+    snow = MarineSnow.draw(5, 300.0)
+    lo, hi = np.array([0.0, 0.0, -5.0]), np.array([2.0, 2.0, -3.0])
+    snow_module._cube_classes.cache_clear()
+    cold = snow.particles(lo, hi, 0.5)
+    snow_module._cube_classes.cache_clear()
+    big_only = snow.particles(lo, hi, 0.5, keep=lambda c: np.full(len(c), 1.5e-3))  # the largest class only
+    assert 0 < len(big_only["radius"]) < len(cold["radius"]) and big_only["radius"].min() >= 1.0e-3
+    warm = snow.particles(lo, hi, 0.5)
+    assert snow_module._cube_classes.cache_info().hits == 0  # every cube asked for all classes is drawn anew
+    again = snow.particles(lo, hi, 0.5)
+    assert snow_module._cube_classes.cache_info().hits > 0
+    for got in (warm, again):
+        assert all(np.array_equal(got[k], cold[k]) for k in cold)
+
+
 def test_snow_is_brighter_with_the_lamps_on(scene):
     water = _water("7C", daylight=0.05, gain=1.0)
     T = _down_pose(scene, 10.0, 5.0, 1.5)

@@ -22,6 +22,7 @@ flux-conserving Gaussian; coverage ``alpha`` composites it over the frame:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -75,18 +76,11 @@ class MarineSnow:
         last = np.floor((np.asarray(hi) - u * t + pad) / CELL_M).astype(np.int64)
         grid = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(first, last)], indexing="ij"), -1).reshape(-1, 3)
         smallest = np.zeros(len(grid)) if keep is None else keep((grid + 0.5) * CELL_M + u * t)
-        parts = []
-        for (ix, iy, iz), r_min in zip(grid, smallest):
-            if not np.isfinite(r_min):
-                continue
-            rng = np.random.default_rng([self.seed & 0xFFFFFFFF, 9, ix + _OFFSET, iy + _OFFSET, iz + _OFFSET])
-            # the biggest class first: leaving out the (smaller) rest only cuts the stream short
-            for r0, r1 in SIZE_CLASSES[::-1]:
-                if r1 < r_min:
-                    break
-                n = rng.poisson(self.density * CELL_M**3 * _class_share(r0, r1))
-                if n:
-                    parts.append(_cube(rng, n, np.array([ix, iy, iz]) * CELL_M, r0, r1))
+        # the classes each cube draws, biggest first: those whose largest radius can show there
+        top = np.array([r1 for _, r1 in SIZE_CLASSES[::-1]])
+        classes = (top[None, :] >= smallest[:, None]).cumprod(1).sum(1)
+        parts = [p for (ix, iy, iz), k in zip(grid.tolist(), classes.tolist()) if k
+                 for p in [_cube_classes(self.seed, self.density, ix, iy, iz, k)] if p is not None]
         if not parts:
             return {k: np.zeros((0, 3) if k in ("base", "loop", "phase") else 0) for k in
                     ("base", "radius", "albedo", "loop", "period", "phase")}
@@ -96,6 +90,23 @@ class MarineSnow:
         """World positions ``(M, 3)`` of ``particles`` at time ``t``."""
         swirl = particles["loop"] * np.sin(2 * np.pi * t / particles["period"][:, None] + particles["phase"])
         return particles["base"] + np.asarray(self.velocity) * t + swirl
+
+
+@lru_cache(maxsize=4096)
+def _cube_classes(seed: int, density: float, ix: int, iy: int, iz: int, classes: int) -> dict | None:
+    """The particles of cube (ix, iy, iz) in the first ``classes`` of ``SIZE_CLASSES`` from the biggest, drawn
+    from the cube's own generator (None if there are none). The biggest class first: leaving out the (smaller)
+    rest only cuts the stream short. Kept for the next frames, which see most of the same cubes (about 25
+    particles a cube at 200 per m^3: a few MB in all); callers must not change the arrays."""
+    rng = np.random.default_rng([seed & 0xFFFFFFFF, 9, ix + _OFFSET, iy + _OFFSET, iz + _OFFSET])
+    parts = []
+    for r0, r1 in SIZE_CLASSES[::-1][:classes]:
+        n = rng.poisson(density * CELL_M**3 * _class_share(r0, r1))
+        if n:
+            parts.append(_cube(rng, n, np.array([ix, iy, iz]) * CELL_M, r0, r1))
+    if not parts:
+        return None
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
 
 def _class_share(r0: float, r1: float) -> float:
