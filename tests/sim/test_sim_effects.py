@@ -156,24 +156,28 @@ def test_snow_particles_are_the_same_whatever_the_view_asks_for():
 
 
 def test_snow_cubes_kept_from_earlier_frames_give_the_draws_of_a_cold_start():
-    """Each cube's particles are kept for the next frames (``snow._cube_classes``), keyed by how many size
-    classes the view asks of it: a view that asks a cube for fewer classes, then one that asks it for all,
-    must get what a cold start gives, array for array."""
+    """Each cube's particles are kept for the next frames (``snow._CUBES``), keyed by how many size classes the
+    view asks of it: a view that asks a cube for fewer classes, then one that asks it for all, must get what a
+    cold start gives, array for array; and the cache keeps to its particle budget."""
     from marvo.sim import snow as snow_module
 
     snow = MarineSnow.draw(5, 300.0)
     lo, hi = np.array([0.0, 0.0, -5.0]), np.array([2.0, 2.0, -3.0])
-    snow_module._cube_classes.cache_clear()
+    snow_module._CUBES.clear()
     cold = snow.particles(lo, hi, 0.5)
-    snow_module._cube_classes.cache_clear()
+    snow_module._CUBES.clear()
     big_only = snow.particles(lo, hi, 0.5, keep=lambda c: np.full(len(c), 1.5e-3))  # the largest class only
     assert 0 < len(big_only["radius"]) < len(cold["radius"]) and big_only["radius"].min() >= 1.0e-3
     warm = snow.particles(lo, hi, 0.5)
-    assert snow_module._cube_classes.cache_info().hits == 0  # every cube asked for all classes is drawn anew
+    assert snow_module._CUBES.hits == 0  # every cube asked for all classes is drawn anew
     again = snow.particles(lo, hi, 0.5)
-    assert snow_module._cube_classes.cache_info().hits > 0
+    assert snow_module._CUBES.hits > 0
     for got in (warm, again):
         assert all(np.array_equal(got[k], cold[k]) for k in cold)
+    small = snow_module._CubeCache(budget=500)
+    for key in range(40):
+        small.get(key, lambda: {"radius": np.zeros(30)})
+    assert small.size <= 500 and small.get(39, lambda: None) is not None and small.hits == 1
 
 
 def test_snow_is_brighter_with_the_lamps_on(scene):

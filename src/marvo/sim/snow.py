@@ -21,8 +21,8 @@ flux-conserving Gaussian; coverage ``alpha`` composites it over the frame:
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import dataclass
-from functools import lru_cache
 
 import numpy as np
 
@@ -92,21 +92,53 @@ class MarineSnow:
         return particles["base"] + np.asarray(self.velocity) * t + swirl
 
 
-@lru_cache(maxsize=4096)
+class _CubeCache:
+    """The particles of the cubes drawn lately, least recently used first out, within ``budget`` particles in all
+    (12 floats each: 500000 are about 48 MB, tens of frames of snow at any density)."""
+
+    def __init__(self, budget: int = 500_000):
+        self.budget, self.size, self.hits = budget, 0, 0
+        self._store: OrderedDict = OrderedDict()
+
+    def clear(self) -> None:
+        self._store.clear()
+        self.size = self.hits = 0
+
+    def get(self, key: tuple, make):
+        if key in self._store:
+            self._store.move_to_end(key)
+            self.hits += 1
+            return self._store[key]
+        value = make()
+        n = 0 if value is None else len(value["radius"])
+        self._store[key] = value
+        self.size += n
+        while self.size > self.budget and len(self._store) > 1:
+            _, old = self._store.popitem(last=False)
+            self.size -= 0 if old is None else len(old["radius"])
+        return value
+
+
+_CUBES = _CubeCache()
+
+
 def _cube_classes(seed: int, density: float, ix: int, iy: int, iz: int, classes: int) -> dict | None:
     """The particles of cube (ix, iy, iz) in the first ``classes`` of ``SIZE_CLASSES`` from the biggest, drawn
     from the cube's own generator (None if there are none). The biggest class first: leaving out the (smaller)
-    rest only cuts the stream short. Kept for the next frames, which see most of the same cubes (about 25
-    particles a cube at 200 per m^3: a few MB in all); callers must not change the arrays."""
-    rng = np.random.default_rng([seed & 0xFFFFFFFF, 9, ix + _OFFSET, iy + _OFFSET, iz + _OFFSET])
-    parts = []
-    for r0, r1 in SIZE_CLASSES[::-1][:classes]:
-        n = rng.poisson(density * CELL_M**3 * _class_share(r0, r1))
-        if n:
-            parts.append(_cube(rng, n, np.array([ix, iy, iz]) * CELL_M, r0, r1))
-    if not parts:
-        return None
-    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    rest only cuts the stream short. Kept in ``_CUBES`` for the next frames, which see most of the same cubes;
+    callers must not change the arrays."""
+    def draw():
+        rng = np.random.default_rng([seed & 0xFFFFFFFF, 9, ix + _OFFSET, iy + _OFFSET, iz + _OFFSET])
+        parts = []
+        for r0, r1 in SIZE_CLASSES[::-1][:classes]:
+            n = rng.poisson(density * CELL_M**3 * _class_share(r0, r1))
+            if n:
+                parts.append(_cube(rng, n, np.array([ix, iy, iz]) * CELL_M, r0, r1))
+        if not parts:
+            return None
+        return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+    return _CUBES.get((seed, density, ix, iy, iz, classes), draw)
 
 
 def _class_share(r0: float, r1: float) -> float:
