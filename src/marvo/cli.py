@@ -110,6 +110,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--imu-grade", choices=_imu_grades(), default="adis16448",
                    help="the IMU part: EuRoC's ADIS16448 (default), or a navigation (HG9900), tactical (HG1700) or "
                         "MEMS (MTi-1) part; docs/simulator.md has their noise and bias figures")
+    s.add_argument("--imu-seed", type=int, default=None, metavar="N",
+                   help="draw the IMU noise from this seed instead of --seed: the same images, poses and pressure "
+                        "under another IMU noise draw (default: --seed's)")
     s.add_argument("--seabed-depth", type=float, default=15.0,
                    help="water depth of the seabed in metres, 2-200 (default 15); shallow dives show --caustics")
     s.add_argument("--caustics", action="store_true",

@@ -103,6 +103,36 @@ def test_cli_reports_bad_water_in_one_line(tmp_path, capsys):
     assert err.strip().count("\n") == 0 and "ZZ" in err and err.startswith("marvo: error:")
 
 
+def test_an_imu_seed_redraws_the_imu_noise_and_nothing_else(tmp_path, dive_args):
+    """--imu-seed: the same images, poses and pressure under another IMU noise draw, whose noise is as large;
+    the dive's own stream without it; recorded in dive.yaml; a bad seed is a one-line error."""
+    args = dict(dive_args, seconds=1.0)
+    a = synth_dive(tmp_path / "a", progress=False, **args)
+    b = synth_dive(tmp_path / "b", progress=False, **dict(args, imu_seed=1000))
+    c = synth_dive(tmp_path / "c", progress=False, **dict(args, imu_seed=1000))
+    assert yaml.safe_load((b / "dive.yaml").read_text())["arguments"]["imu_seed"] == 1000
+    assert yaml.safe_load((a / "dive.yaml").read_text())["arguments"]["imu_seed"] is None
+    for sub in ("cam0/data", "pressure0"):
+        for fa in sorted((a / "mav0" / sub).iterdir()):
+            assert fa.read_bytes() == (b / "mav0" / sub / fa.name).read_bytes(), fa
+    assert (b / "mav0/imu0/data.csv").read_bytes() == (c / "mav0/imu0/data.csv").read_bytes()
+    with Sequence.open(a) as sa, Sequence.open(b) as sb:
+        ga, gb = sa.groundtruth, sb.groundtruth
+        assert np.array_equal(ga[:, :10], gb[:, :10])  # position, attitude, velocity: the same motion
+        assert np.array_equal(sa.imu_t_ns, sb.imu_t_ns)
+        dg, da = (sa.imu - sb.imu)[:, 1:4], (sa.imu - sb.imu)[:, 4:7]  # columns t, gyro, accel
+        # two independent draws of the same part: their difference is sqrt(2) x the white noise per sample
+        rate = sa.imu_params.rate_hz
+        for diff, density in ((da, sa.imu_params.accelerometer_noise_density),
+                              (dg, sa.imu_params.gyroscope_noise_density)):
+            white = np.diff(diff, axis=0).std() / np.sqrt(2)  # the bias walks cancel in the first difference
+            assert white == pytest.approx(np.sqrt(2) * density * np.sqrt(rate), rel=0.15)
+    for bad in (-1, 2.5, True):
+        with pytest.raises(MarvoError, match="--imu-seed") as e:
+            synth_dive(tmp_path / f"bad{bad}", progress=False, **dict(args, imu_seed=bad))
+        assert "\n" not in str(e.value)
+
+
 def test_the_imu_grade_is_recorded_and_written_to_the_sensor_yaml(tmp_path, dive_args):
     from marvo.sim.imu import IMU_GRADES
 

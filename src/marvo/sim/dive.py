@@ -64,7 +64,8 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
                overwrite: bool = False, compression: str = "none", quality: int = 85,
                imu_grade: str = "adis16448", caustics: bool = False, snow: float = 0.0, exposure_ms: float = 0.0,
                seabed_depth: float = 15.0, forward_scatter: float = 0.0, auto_exposure: bool = False,
-               exposure_tau: float = 0.5, exposure_jitter: float = 0.01, seabed: str = "mixed") -> Path:
+               exposure_tau: float = 0.5, exposure_jitter: float = 0.01, seabed: str = "mixed",
+               imu_seed: int | None = None) -> Path:
     """Simulate a dive into the sequence folder ``out``; returns its path.
 
     ``altitude`` (m) replaces the drawn survey altitude; ``lights`` (``none``, ``spot``, ``pair``) fixes
@@ -75,7 +76,9 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     ``compression`` ``jpeg`` records every frame through JPEG at ``quality`` (1-100), ``h264`` records the dive
     as one H.264 video stream (x264 at CRF 0.51 x (100 - quality), ``sim.camera.Recorder``; needs PyAV), as a
     vehicle's recorder does; the water fields stay those of the uncompressed image formation. ``imu_grade`` picks the IMU part
-    (``sim.imu.IMU_GRADES``: ``adis16448``, EuRoC's, or a ``navigation``, ``tactical`` or ``mems`` part).
+    (``sim.imu.IMU_GRADES``: ``adis16448``, EuRoC's, or a ``navigation``, ``tactical`` or ``mems`` part);
+    ``imu_seed`` draws its noise and bias walks from ``numpy.random.default_rng(imu_seed)`` instead of the dive's
+    seed, everything else unchanged: the same images, poses and pressure under another IMU noise draw.
     ``caustics`` lays the sunlight caustics of surface waves on the seabed's daylight (``sim.caustics``; they
     fade with depth: a shallow ``seabed_depth``, in metres, shows them); ``snow`` is the marine snow's density
     in particles per cubic metre (``sim.snow``); ``exposure_ms`` the shutter time, over which each frame is
@@ -98,6 +101,8 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     check_recording(compression, quality, parse_size(resolution))
     if imu_grade not in IMU_GRADES:
         raise MarvoError(f"--imu-grade {imu_grade!r}: use one of {', '.join(IMU_GRADES)}")
+    if imu_seed is not None and (isinstance(imu_seed, bool) or not isinstance(imu_seed, (int, np.integer)) or imu_seed < 0):
+        raise MarvoError(f"--imu-seed {imu_seed}: a whole number >= 0 (or leave it out: the dive's --seed draws the IMU noise)")
     if not (np.isfinite(snow) and 0.0 <= snow <= MAX_SNOW_PER_M3):
         raise MarvoError(f"--snow {snow}: a density in particles per cubic metre, from 0 (none) to {MAX_SNOW_PER_M3:g}")
     frame_ms = 1e3 / float(rate) if np.isfinite(rate) and rate > 0 else np.inf
@@ -112,6 +117,7 @@ def synth_dive(out, seconds: float = 30.0, seed: int = 0, water: str = "3C", tra
     options = {"altitude": None if altitude is None else float(altitude), "lights": lights,
                "lamp_power": float(lamp_power), "daylight": float(daylight), "compression": compression,
                "quality": int(quality) if compression != "none" else None, "imu_grade": imu_grade,
+               "imu_seed": None if imu_seed is None else int(imu_seed),
                "caustics": bool(caustics), "snow": float(snow), "exposure_ms": float(exposure_ms),
                "seabed_depth": float(seabed_depth), "forward_scatter": forward_scatter,
                "auto_exposure": bool(auto_exposure), "exposure_tau": exposure_tau, "exposure_jitter": exposure_jitter,
@@ -165,7 +171,8 @@ def _synth_dive(out, seconds, seed, water, trajectory, resolution, rate, camera,
 
     with SequenceWriter(out, background=True) as writer:  # frame files written while the next frame renders
         writer.write_camera_yaml(rig.K, np.zeros(4), (width, height), rig.rate_hz, rig.T_BS)
-        _write_inertial(writer, traj, imu_noise, streams["imu"], seconds)
+        imu_rng = streams["imu"] if options["imu_seed"] is None else np.random.default_rng(options["imu_seed"])
+        _write_inertial(writer, traj, imu_noise, imu_rng, seconds)
         t_p = sample_times_ns(seconds, baro.rate_hz)
         depth_true = baro.sensor_depth(traj.state(_seconds(t_p)))
         writer.write_pressure(t_p, baro.pressure(depth_true, offset_pa, streams["pressure"]), baro.sensor_yaml())
