@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("sequence", help="sequence folder (marvo synth dive output, EuRoC/ASL or TUM RGB-D layout)")
     s.add_argument("--out", required=True, help="output folder: trajectory, summary.json, report")
     s.add_argument("--matcher", default=None, choices=_matchers(),
-                   help="front end (default: the odometry's default, orb; docs/odometry.md)")
+                   help="front end (default: marvo, the learned matcher with its shipped weights; orb for ORB on CLAHE frames; docs/odometry.md)")
     s.add_argument("--no-imu", action="store_true", help="leave the IMU out (vision and pressure only)")
     s.add_argument("--no-pressure", action="store_true", help="leave the pressure-depth prior out")
     s.add_argument("--no-pgo", action="store_true", help="no loop closures and no pose-graph optimisation")

@@ -150,11 +150,11 @@ def test_tiny_sequences_still_get_poses(tmp_path, seconds, frames):
     assert summary["faults"]["no_metrics"] == 1 and "metrics" not in summary
 
 
-def test_learned_front_end_tracks_a_dive_end_to_end_and_skips_frames(tmp_path):
-    """PARA-LoFTR as the odometry runs it (each frame encoded once, matches capped, frames skipped while no
-    keyframe is due) on the 160x120 flat-floor dive."""
+def test_the_learned_default_front_end_tracks_a_dive_end_to_end_and_skips_frames(tmp_path):
+    """The default front end, PARA-LoFTR as the odometry runs it (each frame encoded once, matches capped,
+    frames skipped while no keyframe is due), on the 160x120 flat-floor dive."""
     seq = write_dive(tmp_path / "seq", seconds=6.0)
-    summary = run_sequence(seq, tmp_path / "out", matcher="marvo", use_pgo=False, progress=False)
+    summary = run_sequence(seq, tmp_path / "out", use_pgo=False, progress=False)
     m = summary["metrics"]
     assert summary["matcher"] == "marvo"
     assert summary["tracking"]["lost"] <= 2 and summary["tracking"]["ok"] + summary["tracking"]["degraded"] >= 58
@@ -173,7 +173,7 @@ def test_learned_weights_that_do_not_load_stop_the_run_before_any_frame(tmp_path
     broken = tmp_path / "marvo-small.pt"
     broken.write_bytes(b"PK\x03\x04 truncated")
     monkeypatch.setattr(weights, "shipped_path", lambda model, preset: broken)
-    rc = main(["run", str(seq), "--out", str(tmp_path / "out"), "--matcher", "marvo"])
+    rc = main(["run", str(seq), "--out", str(tmp_path / "out")])  # the default front end is the learned one
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert str(broken) in err and "--matcher orb" in err

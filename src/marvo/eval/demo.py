@@ -31,7 +31,8 @@ def demo_report(seconds: float, seed: int, summary: dict, timings: dict, sheet: 
         f"{DEMO_RESOLUTION[0]}x{DEMO_RESOLUTION[1]} camera at 10 Hz, IMU 200 Hz, pressure; "
         f"{DEMO_OPTIONS['altitude']:g} m over a {DEMO_OPTIONS['seabed']} seabed under the vehicle's lamp "
         f"{DEMO_OPTIONS['lights']}, {DEMO_OPTIONS['daylight']:g} of the daylight, marine snow.",
-        f"Simulation took {timings['simulate_s']:.1f} s, odometry {timings['odometry_s']:.1f} s.",
+        f"Front end: {summary.get('matcher') or 'n/a'}. Simulation took {timings['simulate_s']:.1f} s, "
+        f"odometry {timings['odometry_s']:.1f} s.",
         "",
         f"![contact sheet]({sheet})",
         "",

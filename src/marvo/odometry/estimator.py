@@ -38,9 +38,10 @@ MIN_INIT_PRESSURE_READINGS = 3
 SENSOR_WAIT_S = 2.0
 
 
-#: The odometry's default matcher: `orb` (on CLAHE frames) until the learned matcher meets the odometry's
-#: targets in `marvo bench vo` (docs/odometry.md has the measurements); `--matcher marvo` runs PARA-LoFTR.
-DEFAULT_MATCHER = "orb"
+#: The odometry's default matcher: PARA-LoFTR (`marvo`, the shipped weights), the same default as the matcher
+#: registry's; `--matcher orb` runs ORB on CLAHE frames (docs/odometry.md, "The default front end", has the
+#: measurements that chose it)
+DEFAULT_MATCHER = "marvo"
 
 
 #: learned (detector-free) matchers as the odometry runs them: each frame normalised with its keyframe's batch
