@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from marvo.matching import get_matcher
+from marvo.errors import MarvoError
 from marvo.odometry.loop_closure import LoopClosure, LoopConfig, candidate_pairs, loop_information, verify_loop
 from marvo.odometry.pose_graph import PoseGraphConfig, _from7, build_pose_graph, optimise_pose_graph, project_se2
 
@@ -267,6 +268,30 @@ def test_candidates_are_near_in_space_far_in_time():
     thumbs = [np.ones(4) / 2] * 5
     pairs = candidate_pairs(pos, times, thumbs, LoopConfig(radius_m=1.0, min_time_gap_s=15.0))
     assert {(i, j) for _, i, j in pairs} == {(0, 3), (1, 4)}
+
+
+def test_candidates_ranked_by_predicted_overlap_take_the_older_keyframe_that_shares_most():
+    """Keyframe 3 revisits 0 and 1; 1 looks more alike in the thumbnails, 0 shares more of the view by the
+    estimate. "appearance" takes 1, "overlap" takes 0; under the cap the candidates with most overlap stay."""
+    pos = np.array([[0.0, 0, 0], [0.4, 0, 0], [5.0, 0, 0], [0.1, 0, 0], [5.3, 0, 0]])
+    times = np.array([0.0, 1.0, 2.0, 30.0, 40.0])
+    unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)  # noqa: E731
+    thumbs = [unit([1, 0, 0]), unit([1, 1, 0]), unit([0, 0, 1]), unit([1, 1, 0.1]), unit([0, 0.2, 1])]
+    share = {(0, 3): 0.8, (1, 3): 0.4, (2, 4): 0.3}
+    overlap = lambda i, j: share.get((i, j), 0.0)  # noqa: E731
+    cfg = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1)
+    assert {(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, cfg, overlap)} == {(1, 3), (2, 4)}
+    ranked = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap")
+    pairs = candidate_pairs(pos, times, thumbs, ranked, overlap)
+    assert [(i, j) for _, i, j in pairs] == [(0, 3), (2, 4)]  # most overlap first
+    assert pairs[0][0] == pytest.approx(float(thumbs[0] @ thumbs[3]))  # the score is still the appearance
+    capped = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap",
+                        max_candidates=1)
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, capped, overlap)] == [(0, 3)]
+    # without a predicted overlap the rank falls back on the appearance
+    assert {(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, ranked)} == {(1, 3), (2, 4)}
+    with pytest.raises(MarvoError, match="loops.candidate_rank 'size'"):
+        candidate_pairs(pos, times, thumbs, LoopConfig(candidate_rank="size"))
 
 
 def test_a_loop_candidate_whose_frame_cannot_be_read_is_skipped_and_logged(caplog):

@@ -46,6 +46,12 @@ class LoopConfig:
     # pattern): ORB 2 loops, both wrong, SE(3) ATE 0.22 -> 0.34 % (docs/odometry.md, "Loops between views that
     # cannot overlap")
     min_predicted_overlap: float = 0.1
+    # which older keyframe is each keyframe's candidate, and which candidates stay under ``max_candidates``:
+    # "appearance", the best thumbnail score; "overlap", the largest predicted overlap (``predicted_overlap``;
+    # thumbnails break ties, and decide where no overlap can be predicted). "overlap" closed every true revisit
+    # of three bench surveys (recall 0.14-0.62 -> 1.00) but moved SE(3) ATE either way, a held-out 3C survey's
+    # 0.019 -> 0.034 m: docs/odometry.md, "Loop candidates by predicted overlap"
+    candidate_rank: str = "appearance"
     min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
     # legs the ratio test leaves 8-42 ORB matches, and with the rotation held by the estimate the 2-point
@@ -249,25 +255,31 @@ def scene_distances(kf, kf_T_cam: np.ndarray) -> np.ndarray | None:
 
 def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg: LoopConfig,
                     overlap=None) -> list[tuple[float, int, int]]:
-    """(appearance, i, j) pairs with i older than j, near in space, far in time, best appearance first.
+    """(appearance, i, j) pairs with i older than j, near in space, far in time: one older keyframe i per j,
+    best first by ``cfg.candidate_rank``.
 
     ``overlap(i, j)``, when given, is the share of keyframe i's view that keyframe j sees by the estimate
     (``predicted_overlap``); pairs under ``cfg.min_predicted_overlap`` are left out."""
+    if cfg.candidate_rank not in ("appearance", "overlap"):
+        raise MarvoError(f"loops.candidate_rank {cfg.candidate_rank!r}: use appearance or overlap")
+    by_overlap = cfg.candidate_rank == "overlap" and overlap is not None
     tree = cKDTree(positions)
-    best: dict[int, tuple[float, int]] = {}
+    best: dict[int, tuple] = {}
     for i, j in tree.query_pairs(cfg.radius_m):
         i, j = min(i, j), max(i, j)
         if times[j] - times[i] < cfg.min_time_gap_s or thumbs[i] is None or thumbs[j] is None:
             continue
-        if overlap is not None and overlap(i, j) < cfg.min_predicted_overlap:
+        share = overlap(i, j) if overlap is not None else None
+        if share is not None and share < cfg.min_predicted_overlap:
             continue
         # a lawn-mower survey revisits each leg in the opposite heading: a down-looking camera then sees
         # the place turned by 180 deg, which is the thumbnail's pixels in reverse order
         score = max(float(np.dot(thumbs[i], thumbs[j])), float(np.dot(thumbs[i], thumbs[j][::-1])))
-        if j not in best or score > best[j][0]:
-            best[j] = (score, i)
-    pairs = sorted(((s, i, j) for j, (s, i) in best.items()), reverse=True)
-    return pairs[: cfg.max_candidates]
+        rank = (share, score) if by_overlap else (score,)
+        if j not in best or rank > best[j][0]:
+            best[j] = (rank, score, i)
+    pairs = sorted(((rank, s, i, j) for j, (rank, s, i) in best.items()), reverse=True)
+    return [(s, i, j) for _, s, i, j in pairs[: cfg.max_candidates]]
 
 
 def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_guess: np.ndarray):
