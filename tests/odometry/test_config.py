@@ -58,6 +58,7 @@ def test_numbers_in_exponent_form_are_numbers(tmp_path):
     ("frontend:\n  min_inliers: 2\n", "min_inliers must be at least 5"),
     ("loops:\n  rotation: images\n", "loops.rotation is 'yaw', 'estimate' or 'measured'"),
     ("loops:\n  candidate_rank: size\n", "loops.candidate_rank is 'appearance' or 'overlap'"),
+    ("loops:\n  revisit_overlap: 1.5\n", "revisit_overlap a share of the view"),
     ("loops:\n  max_structure_ratio: 0.5\n", "loops.max_structure_ratio must be at least 1"),
     ("learned:\n  min_ratio_sigma: 0\n", "learned.min_ratio_sigma must be positive"),
     ("frontend:\n  ratio_fallback_factor: 0.5\n", "frontend.ratio_fallback_factor must be at least 1"),

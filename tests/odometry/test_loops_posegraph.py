@@ -279,19 +279,42 @@ def test_candidates_ranked_by_predicted_overlap_take_the_older_keyframe_that_sha
     thumbs = [unit([1, 0, 0]), unit([1, 1, 0]), unit([0, 0, 1]), unit([1, 1, 0.1]), unit([0, 0.2, 1])]
     share = {(0, 3): 0.8, (1, 3): 0.4, (2, 4): 0.3}
     overlap = lambda i, j: share.get((i, j), 0.0)  # noqa: E731
-    cfg = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1)
+    cfg = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, max_revisit_candidates=0)
     assert {(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, cfg, overlap)} == {(1, 3), (2, 4)}
-    ranked = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap")
+    ranked = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap",
+                        max_revisit_candidates=0)
     pairs = candidate_pairs(pos, times, thumbs, ranked, overlap)
     assert [(i, j) for _, i, j in pairs] == [(0, 3), (2, 4)]  # most overlap first
     assert pairs[0][0] == pytest.approx(float(thumbs[0] @ thumbs[3]))  # the score is still the appearance
     capped = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap",
-                        max_candidates=1)
+                        max_candidates=1, max_revisit_candidates=0)
     assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, capped, overlap)] == [(0, 3)]
     # without a predicted overlap the rank falls back on the appearance
     assert {(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, ranked)} == {(1, 3), (2, 4)}
     with pytest.raises(MarvoError, match="loops.candidate_rank 'size'"):
         candidate_pairs(pos, times, thumbs, LoopConfig(candidate_rank="size"))
+
+
+def test_revisit_candidates_add_the_partner_with_most_overlap_beside_the_appearance_one():
+    """max_revisit_candidates: keyframe 3's appearance partner is 1 (40 % overlap); 0 shares 80 % of its view,
+    a revisit, so (0, 3) is verified too; keyframe 4's best overlap (30 %) is no revisit and adds nothing."""
+    pos = np.array([[0.0, 0, 0], [0.4, 0, 0], [5.0, 0, 0], [0.1, 0, 0], [5.3, 0, 0]])
+    times = np.array([0.0, 1.0, 2.0, 30.0, 40.0])
+    unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)  # noqa: E731
+    thumbs = [unit([1, 0, 0]), unit([1, 1, 0]), unit([0, 0, 1]), unit([1, 1, 0.1]), unit([0, 0.2, 1])]
+    share = {(0, 3): 0.8, (1, 3): 0.4, (2, 4): 0.3}
+    overlap = lambda i, j: share.get((i, j), 0.0)  # noqa: E731
+    base = dict(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1)
+    none = LoopConfig(**base, max_revisit_candidates=0)
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, none, overlap)] == [(1, 3), (2, 4)]
+    cfg = LoopConfig(**base, max_revisit_candidates=5)
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, cfg, overlap)] == [(1, 3), (2, 4), (0, 3)]
+    # a revisit that already is the candidate is not verified twice; without predicted overlaps nothing is added
+    ranked = LoopConfig(**base, max_revisit_candidates=5, candidate_rank="overlap")
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, ranked, overlap)] == [(0, 3), (2, 4)]
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, cfg)] == [(1, 3), (2, 4)]
+    strict = LoopConfig(**base, max_revisit_candidates=5, revisit_overlap=0.9)  # 80 % is no revisit then
+    assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, strict, overlap)] == [(1, 3), (2, 4)]
 
 
 def test_a_loop_candidate_whose_frame_cannot_be_read_is_skipped_and_logged(caplog):
@@ -352,7 +375,7 @@ def test_a_candidate_whose_views_cannot_overlap_is_left_out():
     # the loop search leaves the 2.8 m pair out and keeps the 0.6 m one
     times = np.array([0.0, 1.0, 20.0, 30.0, 40.0])
     thumbs = [np.ones(4) / 2] * 5
-    cfg = LoopConfig(radius_m=3.0, min_time_gap_s=15.0)
+    cfg = LoopConfig(radius_m=3.0, min_time_gap_s=15.0, max_revisit_candidates=0)
     gate = lambda i, j: predicted_overlap(d[i], T[i], T[j], K, 320, 240)  # noqa: E731
     # each later keyframe keeps its best candidate: 2.3 m apart (1, 2) shares none of the view, 1.8 m (2, 4) 6 %,
     # so 4 falls back on keyframe 0, 1.0 m away (48 %)

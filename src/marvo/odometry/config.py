@@ -185,6 +185,8 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
         (cfg.loops.radius_m >= 0 and cfg.loops.max_candidates >= 0, "loops.radius_m and max_candidates must be >= 0"),
         (cfg.loops.rotation in ("yaw", "estimate", "measured"), "loops.rotation is 'yaw', 'estimate' or 'measured'"),
         (cfg.loops.candidate_rank in ("appearance", "overlap"), "loops.candidate_rank is 'appearance' or 'overlap'"),
+        (cfg.loops.max_revisit_candidates >= 0 and 0 < cfg.loops.revisit_overlap <= 1,
+         "loops.max_revisit_candidates must be >= 0 and revisit_overlap a share of the view, over 0 and at most 1"),
         (cfg.loops.max_structure_ratio >= 1.0, "loops.max_structure_ratio must be at least 1 (a factor either way)"),
         (cfg.learned.max_skipped_frames >= 0 and cfg.learned.max_matches > 0,
          "learned.max_skipped_frames must be >= 0 and max_matches positive"),

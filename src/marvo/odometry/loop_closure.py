@@ -52,6 +52,13 @@ class LoopConfig:
     # of three bench surveys (recall 0.14-0.62 -> 1.00) but moved SE(3) ATE either way, a held-out 3C survey's
     # 0.019 -> 0.034 m: docs/odometry.md, "Loop candidates by predicted overlap"
     candidate_rank: str = "appearance"
+    # besides those, up to this many revisits: a keyframe's older keyframe with the largest predicted overlap,
+    # at least ``revisit_overlap``, where that is not already its candidate (most overlap first). With the
+    # learned front end the true revisits closed went 0.14-0.67 -> 0.71-1.00 on five surveys and loops, and
+    # keyframe SE(3) ATE moved by +0.0004 m at worst over ten dives (docs/odometry.md, "Loop candidates by
+    # predicted overlap")
+    max_revisit_candidates: int = 20
+    revisit_overlap: float = 0.5  # the predicted share of the view that makes a revisit candidate
     min_inliers: int = 25  # a loop needs this many inliers of the held-rotation direction RANSAC
     # classical matchers verify loops with mutual nearest neighbours only (no ratio test): across survey
     # legs the ratio test leaves 8-42 ORB matches, and with the rotation held by the estimate the 2-point
@@ -265,6 +272,7 @@ def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg:
     by_overlap = cfg.candidate_rank == "overlap" and overlap is not None
     tree = cKDTree(positions)
     best: dict[int, tuple] = {}
+    revisit: dict[int, tuple] = {}
     for i, j in tree.query_pairs(cfg.radius_m):
         i, j = min(i, j), max(i, j)
         if times[j] - times[i] < cfg.min_time_gap_s or thumbs[i] is None or thumbs[j] is None:
@@ -278,8 +286,13 @@ def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg:
         rank = (share, score) if by_overlap else (score,)
         if j not in best or rank > best[j][0]:
             best[j] = (rank, score, i)
+        if share is not None and share >= cfg.revisit_overlap and (j not in revisit or share > revisit[j][0]):
+            revisit[j] = (share, score, i)
     pairs = sorted(((rank, s, i, j) for j, (rank, s, i) in best.items()), reverse=True)
-    return [(s, i, j) for _, s, i, j in pairs[: cfg.max_candidates]]
+    kept = [(s, i, j) for _, s, i, j in pairs[: cfg.max_candidates]]
+    taken = {(i, j) for _, i, j in kept}
+    extra = sorted(((sh, s, i, j) for j, (sh, s, i) in revisit.items() if (i, j) not in taken), reverse=True)
+    return kept + [(s, i, j) for _, s, i, j in extra[: cfg.max_revisit_candidates]]
 
 
 def relative_pose_planar_aware(k0: np.ndarray, k1: np.ndarray, K: np.ndarray, R_guess: np.ndarray):
