@@ -270,15 +270,21 @@ def test_candidates_are_near_in_space_far_in_time():
     assert {(i, j) for _, i, j in pairs} == {(0, 3), (1, 4)}
 
 
-def test_candidates_ranked_by_predicted_overlap_take_the_older_keyframe_that_shares_most():
-    """Keyframe 3 revisits 0 and 1; 1 looks more alike in the thumbnails, 0 shares more of the view by the
-    estimate. "appearance" takes 1, "overlap" takes 0; under the cap the candidates with most overlap stay."""
+def _revisits_of_two_places():
+    """Five keyframes: 3 comes back to 0 and 1 (1 looks more alike in the thumbnails, 0 shares 80 % of the view
+    by the estimate, 1 40 %), 4 comes back to 2 (30 %). Positions, times, thumbnails and the predicted overlap."""
     pos = np.array([[0.0, 0, 0], [0.4, 0, 0], [5.0, 0, 0], [0.1, 0, 0], [5.3, 0, 0]])
     times = np.array([0.0, 1.0, 2.0, 30.0, 40.0])
     unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)  # noqa: E731
     thumbs = [unit([1, 0, 0]), unit([1, 1, 0]), unit([0, 0, 1]), unit([1, 1, 0.1]), unit([0, 0.2, 1])]
     share = {(0, 3): 0.8, (1, 3): 0.4, (2, 4): 0.3}
-    overlap = lambda i, j: share.get((i, j), 0.0)  # noqa: E731
+    return pos, times, thumbs, lambda i, j: share.get((i, j), 0.0)
+
+
+def test_candidates_ranked_by_predicted_overlap_take_the_older_keyframe_that_shares_most():
+    """Keyframe 3 revisits 0 and 1; 1 looks more alike in the thumbnails, 0 shares more of the view by the
+    estimate. "appearance" takes 1, "overlap" takes 0; under the cap the candidates with most overlap stay."""
+    pos, times, thumbs, overlap = _revisits_of_two_places()
     cfg = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, max_revisit_candidates=0)
     assert {(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, cfg, overlap)} == {(1, 3), (2, 4)}
     ranked = LoopConfig(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1, candidate_rank="overlap",
@@ -298,12 +304,7 @@ def test_candidates_ranked_by_predicted_overlap_take_the_older_keyframe_that_sha
 def test_revisit_candidates_add_the_partner_with_most_overlap_beside_the_appearance_one():
     """max_revisit_candidates: keyframe 3's appearance partner is 1 (40 % overlap); 0 shares 80 % of its view,
     a revisit, so (0, 3) is verified too; keyframe 4's best overlap (30 %) is no revisit and adds nothing."""
-    pos = np.array([[0.0, 0, 0], [0.4, 0, 0], [5.0, 0, 0], [0.1, 0, 0], [5.3, 0, 0]])
-    times = np.array([0.0, 1.0, 2.0, 30.0, 40.0])
-    unit = lambda v: np.asarray(v, float) / np.linalg.norm(v)  # noqa: E731
-    thumbs = [unit([1, 0, 0]), unit([1, 1, 0]), unit([0, 0, 1]), unit([1, 1, 0.1]), unit([0, 0.2, 1])]
-    share = {(0, 3): 0.8, (1, 3): 0.4, (2, 4): 0.3}
-    overlap = lambda i, j: share.get((i, j), 0.0)  # noqa: E731
+    pos, times, thumbs, overlap = _revisits_of_two_places()
     base = dict(radius_m=1.0, min_time_gap_s=15.0, min_predicted_overlap=0.1)
     none = LoopConfig(**base, max_revisit_candidates=0)
     assert [(i, j) for _, i, j in candidate_pairs(pos, times, thumbs, none, overlap)] == [(1, 3), (2, 4)]

@@ -120,12 +120,13 @@ def test_an_imu_seed_redraws_the_imu_noise_and_nothing_else(tmp_path, dive_args)
         ga, gb = sa.groundtruth, sb.groundtruth
         assert np.array_equal(ga[:, :10], gb[:, :10])  # position, attitude, velocity: the same motion
         assert np.array_equal(sa.imu_t_ns, sb.imu_t_ns)
-        dg, da = (sa.imu - sb.imu)[:, 1:4], (sa.imu - sb.imu)[:, 4:7]  # columns t, gyro, accel
+        diff = sa.imu - sb.imu  # columns t, gyro, accel
+        dg, da = diff[:, 1:4], diff[:, 4:7]
         # two independent draws of the same part: their difference is sqrt(2) x the white noise per sample
         rate = sa.imu_params.rate_hz
-        for diff, density in ((da, sa.imu_params.accelerometer_noise_density),
-                              (dg, sa.imu_params.gyroscope_noise_density)):
-            white = np.diff(diff, axis=0).std() / np.sqrt(2)  # the bias walks cancel in the first difference
+        for d, density in ((da, sa.imu_params.accelerometer_noise_density),
+                           (dg, sa.imu_params.gyroscope_noise_density)):
+            white = np.diff(d, axis=0).std() / np.sqrt(2)  # the bias walks cancel in the first difference
             assert white == pytest.approx(np.sqrt(2) * density * np.sqrt(rate), rel=0.15)
     for bad in (-1, 2.5, True):
         with pytest.raises(MarvoError, match="--imu-seed") as e:

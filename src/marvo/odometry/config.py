@@ -21,7 +21,7 @@ from typing import Any
 from marvo.errors import MarvoError
 from marvo.odometry.frontend import FrontendConfig
 from marvo.odometry.keyframes import ConstraintConfig
-from marvo.odometry.loop_closure import LoopConfig
+from marvo.odometry.loop_closure import CANDIDATE_RANKS, LoopConfig
 from marvo.odometry.pose_graph import PoseGraphConfig
 from marvo.odometry.sensors import DepthConfig
 from marvo.odometry.smoother import SmootherConfig
@@ -184,7 +184,7 @@ def validate_config(cfg: OdometryConfig, source: str = "config") -> None:
          "min_still_gyro_bias_sigma must be positive (a noise-free still window would otherwise hold its bias exactly)"),
         (cfg.loops.radius_m >= 0 and cfg.loops.max_candidates >= 0, "loops.radius_m and max_candidates must be >= 0"),
         (cfg.loops.rotation in ("yaw", "estimate", "measured"), "loops.rotation is 'yaw', 'estimate' or 'measured'"),
-        (cfg.loops.candidate_rank in ("appearance", "overlap"), "loops.candidate_rank is 'appearance' or 'overlap'"),
+        (cfg.loops.candidate_rank in CANDIDATE_RANKS, "loops.candidate_rank is 'appearance' or 'overlap'"),
         (cfg.loops.max_revisit_candidates >= 0 and 0 < cfg.loops.revisit_overlap <= 1,
          "loops.max_revisit_candidates must be >= 0 and revisit_overlap a share of the view, over 0 and at most 1"),
         (cfg.loops.max_structure_ratio >= 1.0, "loops.max_structure_ratio must be at least 1 (a factor either way)"),

@@ -28,6 +28,10 @@ PLANAR_INLIER_RATIO = 0.8
 log = logging.getLogger("marvo.odometry")
 
 
+#: ``LoopConfig.candidate_rank``'s values
+CANDIDATE_RANKS = ("appearance", "overlap")
+
+
 @dataclass
 class LoopConfig:
     """Loop candidates, their verification and the information of a loop edge."""
@@ -267,7 +271,7 @@ def candidate_pairs(positions: np.ndarray, times: np.ndarray, thumbs: list, cfg:
 
     ``overlap(i, j)``, when given, is the share of keyframe i's view that keyframe j sees by the estimate
     (``predicted_overlap``); pairs under ``cfg.min_predicted_overlap`` are left out."""
-    if cfg.candidate_rank not in ("appearance", "overlap"):
+    if cfg.candidate_rank not in CANDIDATE_RANKS:
         raise MarvoError(f"loops.candidate_rank {cfg.candidate_rank!r}: use appearance or overlap")
     by_overlap = cfg.candidate_rank == "overlap" and overlap is not None
     tree = cKDTree(positions)
