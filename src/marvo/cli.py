@@ -209,8 +209,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     s.add_argument("--devices", default="auto", help="GPUs per node for DDP, or auto")
     s.add_argument("--num-nodes", type=int, default=1, help="nodes for multi-node DDP (default 1)")
-    s.add_argument("--stage", choices=["pretrain", "finetune"], default="pretrain",
-                   help="finetune: CNN stem to layer2 frozen, LR x 0.3, RGB-D pairs weighted up (needs --init)")
+    s.add_argument("--stage", choices=["pretrain", "finetune", "para"], default="pretrain",
+                   help="finetune: CNN stem to layer2 frozen, LR x 0.3, RGB-D pairs weighted up (needs --init); "
+                        "para: PARA alone trained on the --init matcher, every other layer frozen")
     s.add_argument("--init", default=None, help="checkpoint to start from (fine-tuning)")
     s.add_argument("--resume-from", default=None, metavar="STATE",
                    help="continue a run from its training state (OUT/<model>-<preset>.state.pt, or the shipped "

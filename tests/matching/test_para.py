@@ -106,10 +106,56 @@ def test_gradient_reaches_every_para_head(planar_pairs, tiny_conf):
     losses["total"].backward()
     para = trainer.model.para
     for name, module in [("beta", para.beta_head), ("B_inf", para.b_inf_head), ("z", para.z_head),
-                         ("shared", para.shared[0]), ("image_norm", para.image_norm)]:
+                         ("shared", para.shared[0]), ("image_norm", para.image_norm),
+                         ("cell_fields", para.cell_fields), ("image_fields", para.image_fields[2])]:
         g = module.weight.grad
         assert g is not None and torch.isfinite(g).all() and g.abs().sum() > 0, name
     assert set(losses) >= {"coarse", "fine", "match", "photo", "phys", "beta", "b_inf", "z", "total"}
+
+
+def _fit_veiling_light(field_inputs: str, steps: int = 400) -> tuple[float, float]:
+    """PARA trained alone (Adam, train mode, batch norms on each pair's own statistics, as in training) to
+    predict B_inf = a water colour that differs from pair to pair and is constant within it. Each pair is
+    one texture seen through one water: I = J t + B_inf (1 - t). Returns the held-out L1 of B_inf and the
+    L1 of the best constant guess (the mean colour)."""
+    from marvo.physics.sensor import linear_to_srgb
+
+    torch.manual_seed(0)
+    para = PARA(8, {"hidden": 16, "field_inputs": field_inputs})
+    opt = torch.optim.Adam(para.parameters(), lr=1e-2)
+
+    def pair(gen):
+        water = torch.rand(1, 3, 1, 1, generator=gen) * 0.4 + 0.05
+        J = torch.rand(2, 3, 48, 64, generator=gen) * 0.5
+        t = torch.exp(-torch.rand(2, 1, 48, 64, generator=gen) * 2 - 0.2)
+        feat = torch.randn(2, 8, 6, 8, generator=gen)
+        return feat, linear_to_srgb(J * t + water * (1 - t)), water
+
+    gen = torch.Generator().manual_seed(1)
+    for _ in range(steps):
+        feat, image, water = pair(gen)
+        loss = (para.predict_fields(feat, image)["B_inf"] - water).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    test = torch.Generator().manual_seed(2)
+    errors, waters = [], []
+    with torch.no_grad():
+        for _ in range(20):
+            feat, image, water = pair(test)
+            errors.append(float((para.predict_fields(feat, image)["B_inf"] - water).abs().mean()))
+            waters.append(water.flatten())
+    waters = torch.stack(waters)
+    return float(np.mean(errors)), float((waters - waters.mean(0)).abs().mean())
+
+
+def test_absolute_field_inputs_let_the_heads_read_the_waters_colour():
+    """With phi_sh alone (``field_inputs: normalised``), the batch norms remove each pair's overall colour,
+    so the veiling light can be learnt no better than the constant guess; the absolute paths learn it."""
+    absolute, constant = _fit_veiling_light("absolute")
+    normalised, _ = _fit_veiling_light("normalised")
+    assert normalised > 0.7 * constant, (normalised, constant)
+    assert absolute < 0.4 * constant, (absolute, constant)
 
 
 def test_para_is_under_five_percent_of_loftr_small():

@@ -196,10 +196,47 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     assert not torch.equal(tuned["backbone.layer3.0.conv1.weight"], start["backbone.layer3.0.conv1.weight"])
     with pytest.raises(MarvoError, match="--init"):
         train_command(model="marvo", preset="tiny", out=str(tmp_path / "ft2"), steps=1, stage="finetune")
+    # the adapter stage: PARA moves, every other layer stays the init's
+    ad = tmp_path / "para"
+    assert train_command(model="marvo", preset="tiny", out=str(ad), steps=2, stage="para",
+                         init=str(out / "marvo-tiny.pt"), seed=3) == 0
+    adapted = load_model(ad / "marvo-tiny.pt").state_dict()
+    moved = {k for k in start if not torch.equal(adapted[k].float(), start[k].float())}
+    assert moved and all(k.startswith("para.") for k in moved if not k.endswith(("running_mean", "running_var", "num_batches_tracked")))
+    assert any(k.startswith("para.") and k.endswith("weight") for k in moved)
+    with pytest.raises(MarvoError, match="loftr has none"):
+        train_command(model="loftr", preset="tiny", out=str(tmp_path / "p2"), steps=1, stage="para", init=str(out / "marvo-tiny.pt"))
     with pytest.raises(MarvoError, match="nothing to resume"):
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "fresh"), steps=1, resume=True)
     with pytest.raises(MarvoError, match="held-out"):
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "x"), steps=1, seed=10**7)
+
+
+def test_weights_from_before_the_absolute_field_inputs_load_as_they_were_trained(tmp_path):
+    """A PARA config without ``field_inputs`` (weights written before the heads saw the image's absolute
+    intensities) loads without those layers and predicts what it did; an ``--init`` from it starts the new
+    layers at zero, so the model starts as the old one."""
+    from marvo.matching.train import init_heads
+
+    torch.manual_seed(0)
+    conf = build_config("tiny", "marvo")
+    conf["para"] = {k: v for k, v in conf["para"].items() if k != "field_inputs"}
+    conf["para"]["field_inputs"] = "normalised"
+    old = PARALoFTR(conf).eval()
+    path = export_model(old, tmp_path / "old.pt", {"steps": 1})
+    blob = torch.load(path, weights_only=False)
+    del blob["conf"]["para"]["field_inputs"]
+    torch.save(blob, path)
+    loaded = load_model(path)
+    assert loaded.para.conf["field_inputs"] == "normalised" and not hasattr(loaded.para, "cell_fields")
+    new = PARALoFTR(build_config("tiny", "marvo")).eval()
+    assert new.para.conf["field_inputs"] == "absolute"
+    assert init_heads(new, loaded) == []
+    images = torch.rand(2, 3, 120, 160)
+    with torch.no_grad():
+        a, b = loaded.encode(images)["para"], new.encode(images)["para"]
+    for k in ("beta", "B_inf", "z", "gamma"):
+        assert torch.allclose(a[k], b[k], atol=1e-6), k
 
 
 def test_batch_statistics_ignore_the_running_averages(tmp_path):

@@ -10,6 +10,10 @@ Eq. 7 and Eq. 8 work in linear light, where the fields are defined (``B_inf`` is
 relative to its own geometric mean over the image (``relative_gamma``): the norm of Eq. 10 divides any
 global scale out, so only Gamma's spatial variation acts, and an absolute bound would flatten it wherever
 the whole image is far (turbid water, where Gamma from the true fields is 4-70 everywhere).
+
+With ``field_inputs: absolute`` the heads also see the image's linear intensities through layers with no
+normalisation (per cell, and as whole-image statistics): phi_sh's batch norms take each image's overall
+colour and brightness away, and with them what tells one water from another.
 """
 from __future__ import annotations
 
@@ -33,6 +37,19 @@ def relative_gamma(gamma: torch.Tensor, lo: float, hi: float, eps: float) -> tor
     g = gamma.clamp(min=eps)
     scale = torch.exp(torch.log(g).mean(dim=(2, 3), keepdim=True))
     return (g / scale).clamp(lo, hi)
+
+
+#: per-channel statistics of the linear image that PARA's heads see with ``field_inputs: absolute``
+ABSOLUTE_STATS = ("mean", "std", "log mean", "10th percentile", "90th percentile")
+
+
+def absolute_statistics(linear: torch.Tensor) -> torch.Tensor:
+    """``(B, 3 * len(ABSOLUTE_STATS))``: each channel's mean, std, mean log and 10th/90th percentiles of a
+    linear image ``(B, 3, h, w)``, over the image alone (what no batch norm may take away: the water's colour)."""
+    flat = linear.flatten(2)
+    q = torch.quantile(flat, torch.tensor([0.1, 0.9], dtype=flat.dtype, device=flat.device), dim=2)  # (2, B, 3)
+    stats = [flat.mean(2), flat.std(2), torch.log(flat + 1e-3).mean(2), q[0], q[1]]
+    return torch.cat(stats, dim=1)
 
 
 def bound_gamma(gamma: torch.Tensor, conf: dict[str, Any]) -> torch.Tensor:
@@ -79,6 +96,20 @@ class PARA(nn.Module):
         self.beta_head = nn.Conv2d(hidden, 3, 1)
         self.b_inf_head = nn.Conv2d(hidden, 3, 1)
         self.z_head = nn.Conv2d(hidden, 1, 1)
+        if self.conf["field_inputs"] not in ("absolute", "normalised"):
+            raise ValueError(f"PARA field_inputs {self.conf['field_inputs']!r}: use absolute or normalised")
+        if self.conf["field_inputs"] == "absolute":
+            # The batch norms of phi_sh (and of the backbone) normalise each image, or each pair, with its own
+            # statistics, so phi_sh cannot tell a green 9C image from a blue clear one: the shipped heads gave
+            # the same beta and B_inf for both (docs/matching.md). These two paths carry the absolute linear
+            # intensities, with no normalisation, into the heads' logits: per cell (I and log I) and per
+            # image (ABSOLUTE_STATS per channel). Zero at start, so weights without them behave as before.
+            self.cell_fields = nn.Conv2d(6, 7, 1)
+            self.image_fields = nn.Sequential(nn.Linear(3 * len(ABSOLUTE_STATS), hidden), nn.ReLU(inplace=True),
+                                              nn.Linear(hidden, 7))
+            for layer in (self.cell_fields, self.image_fields[2]):
+                nn.init.zeros_(layer.weight)
+                nn.init.zeros_(layer.bias)
         # LN over (C, h, w) of each image: a per-cell LayerNorm over channels alone would divide the scalar
         # Gamma(x) back out of every cell and leave PARA a no-op (see docs/matching.md).
         self.feature_norm = nn.GroupNorm(1, feat_dim)
@@ -100,11 +131,20 @@ class PARA(nn.Module):
         c = self.conf
         image_c = F.interpolate(image, size=feat.shape[2:], mode="bilinear", align_corners=False, antialias=True)
         shared = self.shared(torch.cat([feat, self.image_norm(image_c)], dim=1))
-        if c["physics"] == "linear":  # area-averaged in linear light, as a sensor's larger pixel integrates
-            image_c = F.interpolate(srgb_to_linear(image), size=feat.shape[2:], mode="area")
-        beta = c["beta_max"] * torch.sigmoid(self.beta_head(shared))
-        b_inf = torch.sigmoid(self.b_inf_head(shared))
-        z = c["z_min"] + (c["z_max"] - c["z_min"]) * torch.sigmoid(self.z_head(shared))
+        logits = torch.cat([self.beta_head(shared), self.b_inf_head(shared), self.z_head(shared)], dim=1)
+        linear_c = None
+        if c["physics"] == "linear" or c["field_inputs"] == "absolute":
+            # area-averaged in linear light, as a sensor's larger pixel integrates
+            linear_c = F.interpolate(srgb_to_linear(image), size=feat.shape[2:], mode="area")
+        if c["field_inputs"] == "absolute":
+            log_c = torch.log(linear_c + 1e-3)
+            logits = logits + self.cell_fields(torch.cat([linear_c, log_c], dim=1))
+            logits = logits + self.image_fields(absolute_statistics(linear_c))[:, :, None, None]
+        if c["physics"] == "linear":
+            image_c = linear_c
+        beta = c["beta_max"] * torch.sigmoid(logits[:, 0:3])
+        b_inf = torch.sigmoid(logits[:, 3:6])
+        z = c["z_min"] + (c["z_max"] - c["z_min"]) * torch.sigmoid(logits[:, 6:7])
         return {"beta": beta, "B_inf": b_inf, "z": z, "image_c": image_c}
 
     def forward(self, feat: torch.Tensor, image: torch.Tensor, z_gt: torch.Tensor | None = None) -> dict[str, torch.Tensor]:

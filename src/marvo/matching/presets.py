@@ -31,6 +31,11 @@ PARA_DEFAULTS = {
     # "linear": Eq. 7/8 on the decoded image and Gamma relative (para.relative_gamma); "srgb-absolute":
     # Eq. 7/8 on sRGB values and Gamma clamped as it is, as the first shipped weights were trained
     "physics": "linear",
+    # "absolute": the heads also see the image's own linear intensities, per cell and as whole-image
+    # statistics, through layers with no normalisation; "normalised": they see phi_sh alone, whose batch
+    # norms (with each image's or pair's own statistics) remove the image's overall colour and brightness,
+    # which is what tells one water from another (docs/matching.md)
+    "field_inputs": "absolute",
 }
 
 

@@ -70,7 +70,13 @@ def init_heads(model, source) -> list[str]:
     (weights trained before Eq. 7/8 moved to linear light), PARA's beta, B_inf and z heads keep their fresh
     initialisation: the old heads' outputs mean other quantities there. Returns the heads kept fresh."""
     fresh = {k: v.clone() for k, v in model.state_dict().items()}
-    model.load_state_dict(source.state_dict())
+    result = model.load_state_dict(source.state_dict(), strict=False)
+    # PARA's absolute-intensity paths (field_inputs: absolute) are the only layers the source may lack:
+    # they start at zero, so the model starts as the source's
+    extra = ("para.cell_fields.", "para.image_fields.")
+    if result.unexpected_keys or any(not k.startswith(extra) for k in result.missing_keys):
+        bad = (result.unexpected_keys + [k for k in result.missing_keys if not k.startswith(extra)])[0]
+        raise MarvoError(f"--init weights do not fit --model/--preset (first mismatch: {bad}); pass weights of the same model and preset")
     heads = tuple(h + "." for h in fresh_heads(model, source))
     if heads:
         model.load_state_dict({**model.state_dict(), **{k: v for k, v in fresh.items() if k.startswith(heads)}})
@@ -213,8 +219,10 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     last = out / "checkpoints" / "last.ckpt"
     if resume and not last.is_file():
         raise MarvoError(f"{last}: nothing to resume; run without --resume first (same --out)")
-    if stage == "finetune" and init is None and not resume:
-        raise MarvoError("--stage finetune needs --init CHECKPOINT (a pretrained model) or --resume")
+    if stage in ("finetune", "para") and init is None and not resume:
+        raise MarvoError(f"--stage {stage} needs --init CHECKPOINT (a pretrained model) or --resume")
+    if stage == "para" and model == "loftr":
+        raise MarvoError("--stage para trains PARA alone, and loftr has none; use --model marvo or marvo-nophys")
 
     module = MatcherTraining(conf, stage=stage, max_steps=steps)
     init_meta = state_meta.get("init")

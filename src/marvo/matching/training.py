@@ -88,8 +88,12 @@ class MatcherTraining(L.LightningModule):
         if model_conf.get("backbone_type") == "XFeat" and model_conf.get("xfeat", {}).get("pretrained", True):
             frozen += self.train_conf["frozen_pretrained"]
         for name, p in self.model.named_parameters():
-            if any(name.startswith(prefix + ".") for prefix in frozen):
+            # the adapter stage trains PARA alone, on a matcher it leaves as it is
+            outside_para = stage == "para" and not name.startswith("para.")
+            if outside_para or any(name.startswith(prefix + ".") for prefix in frozen):
                 p.requires_grad_(False)
+        if stage == "para" and self.model.para is None:
+            raise ValueError("the para stage trains PARA, which loftr does not have")
 
     def compute_losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         """All loss terms for one batch, and the model output."""

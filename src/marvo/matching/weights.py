@@ -61,6 +61,9 @@ def _build(conf: dict, state: dict, path: Path) -> PARALoFTR:
     if conf.get("use_para") and "physics" not in conf.get("para", {}):
         # written before PARA's physics became linear: those weights learnt Eq. 7/8 on sRGB values
         conf = {**conf, "para": {**conf["para"], "physics": "srgb-absolute"}}
+    if conf.get("use_para") and "field_inputs" not in conf.get("para", {}):
+        # written before the heads saw the image's absolute intensities (para.PARA's field_inputs)
+        conf = {**conf, "para": {**conf["para"], "field_inputs": "normalised"}}
     try:
         model = PARALoFTR(conf)
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in state.items()})
