@@ -213,6 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="finetune: CNN stem to layer2 frozen, LR x 0.3, RGB-D pairs weighted up (needs --init); "
                         "para: PARA alone trained on the --init matcher, every other layer frozen")
     s.add_argument("--init", default=None, help="checkpoint to start from (fine-tuning)")
+    s.add_argument("--physical-fields", action="store_true",
+                   help="PARA's beta, B_inf and z learn from L_phys and L_photo alone: the matching loss does "
+                        "not reach them through Gamma (give it again with --resume)")
     s.add_argument("--resume-from", default=None, metavar="STATE",
                    help="continue a run from its training state (OUT/<model>-<preset>.state.pt, or the shipped "
                         "marvo/weights/matcher/<model>-small.state.pt) on any machine, in --out")

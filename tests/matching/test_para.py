@@ -113,6 +113,25 @@ def test_gradient_reaches_every_para_head(planar_pairs, tiny_conf):
     assert set(losses) >= {"coarse", "fine", "match", "photo", "phys", "beta", "b_inf", "z", "total"}
 
 
+def test_physical_fields_keep_the_matching_loss_off_the_heads(planar_pairs, tiny_conf):
+    """With ``physical_fields`` the matching loss trains the matcher but not PARA's field heads (Gamma is
+    formed from the detached fields), while L_phys still reaches them; without it both do."""
+    def head_grads(physical: bool, term: str) -> tuple[float, float]:
+        torch.manual_seed(0)
+        trainer = MatcherTraining(tiny_conf, {"physical_fields": physical})
+        losses, _ = trainer.compute_losses(pair_to_batch(planar_pairs))
+        losses[term].backward()
+        para = trainer.model.para
+        heads = sum(float(m.weight.grad.abs().sum()) for m in (para.beta_head, para.b_inf_head) if m.weight.grad is not None)
+        transformer = next(p for n, p in trainer.model.named_parameters() if n.startswith("loftr_coarse."))
+        return heads, float(transformer.grad.abs().sum()) if transformer.grad is not None else 0.0
+
+    heads, matcher = head_grads(True, "match")
+    assert heads == 0.0 and matcher > 0
+    assert head_grads(True, "phys")[0] > 0
+    assert head_grads(False, "match")[0] > 0
+
+
 def _fit_veiling_light(field_inputs: str, steps: int = 400) -> tuple[float, float]:
     """PARA trained alone (Adam, train mode, batch norms on each pair's own statistics, as in training) to
     predict B_inf = a water colour that differs from pair to pair and is constant within it. Each pair is

@@ -199,7 +199,10 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     # the adapter stage: PARA moves, every other layer stays the init's
     ad = tmp_path / "para"
     assert train_command(model="marvo", preset="tiny", out=str(ad), steps=2, stage="para",
-                         init=str(out / "marvo-tiny.pt"), seed=3) == 0
+                         init=str(out / "marvo-tiny.pt"), seed=3, physical_fields=True) == 0
+    assert load_meta(ad / "marvo-tiny.pt")["train_conf"]["physical_fields"] is True
+    with pytest.raises(MarvoError, match="loftr has no PARA"):
+        train_command(model="loftr", preset="tiny", out=str(tmp_path / "p3"), steps=1, physical_fields=True)
     adapted = load_model(ad / "marvo-tiny.pt").state_dict()
     moved = {k for k in start if not torch.equal(adapted[k].float(), start[k].float())}
     assert moved and all(k.startswith("para.") for k in moved if not k.endswith(("running_mean", "running_var", "num_batches_tracked")))

@@ -79,6 +79,9 @@ class PARA(nn.Module):
     """
 
     default_conf: dict[str, Any] = PARA_DEFAULTS
+    #: training only (``marvo train matcher --physical-fields``): Gamma is formed from detached fields, so the
+    #: matching loss cannot bend beta, B_inf and z away from the physics; no effect at run time
+    physical_fields: bool = False
 
     def __init__(self, feat_dim: int, conf: dict[str, Any] | None = None):
         super().__init__()
@@ -150,7 +153,10 @@ class PARA(nn.Module):
     def forward(self, feat: torch.Tensor, image: torch.Tensor, z_gt: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         out = self.predict_fields(feat, image)
         z_used = out["z"] if z_gt is None else z_gt
-        j_hat = invert_formation(out["image_c"], z_used, out["beta"], out["B_inf"])
+        beta, b_inf = out["beta"], out["B_inf"]
+        if self.physical_fields:  # the matcher's gradient stops here: only L_phys and L_photo train the fields
+            beta, b_inf, z_used = beta.detach(), b_inf.detach(), z_used.detach()
+        j_hat = invert_formation(out["image_c"], z_used, beta, b_inf)
         gamma = bound_gamma(gamma_mask(out["image_c"], j_hat, eps=self.conf["gamma_eps"]), self.conf)
         out.update({"gamma": gamma, "feat": self.feature_norm(gamma * feat)})
         return out

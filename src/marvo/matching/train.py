@@ -187,7 +187,7 @@ def read_state(path: str | Path, out: Path, model: str, preset: str) -> dict:
 
 def train_command(model="marvo", preset="small", out="runs/matcher", steps=None, resume=False, devices="auto",
                   num_nodes=1, stage="pretrain", init=None, rgbd=(), seed=0, batch_size=None, resolution=None,
-                  resume_from=None) -> int:
+                  resume_from=None, physical_fields=False) -> int:
     """CLI handler of ``marvo train matcher``."""
     import lightning as L
     from lightning.pytorch.callbacks import ModelCheckpoint, TQDMProgressBar
@@ -224,7 +224,9 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     if stage == "para" and model == "loftr":
         raise MarvoError("--stage para trains PARA alone, and loftr has none; use --model marvo or marvo-nophys")
 
-    module = MatcherTraining(conf, stage=stage, max_steps=steps)
+    if physical_fields and model == "loftr":
+        raise MarvoError("--physical-fields: loftr has no PARA fields; use --model marvo or marvo-nophys")
+    module = MatcherTraining(conf, {"physical_fields": bool(physical_fields)}, stage=stage, max_steps=steps)
     init_meta = state_meta.get("init")
     # a new run loads --init; a --resume that names its --init again only records it
     if init is not None and (not resume or init_meta is None):

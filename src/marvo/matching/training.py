@@ -36,6 +36,8 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     "frozen_pretrained": ["backbone.xfeat.skip1", "backbone.xfeat.block1", "backbone.xfeat.block2",
                           "backbone.xfeat.block3"],
     "finetune_lr_scale": 0.3,
+    # PARA's fields learn from L_phys and L_photo alone: Gamma is formed from them detached (para.PARA)
+    "physical_fields": False,
 }
 
 _PAIR_KEYS = ("image0", "image1", "depth0", "depth1", "range0", "range1", "beta0", "beta1", "B_inf", "K", "T_0to1")
@@ -92,6 +94,8 @@ class MatcherTraining(L.LightningModule):
             outside_para = stage == "para" and not name.startswith("para.")
             if outside_para or any(name.startswith(prefix + ".") for prefix in frozen):
                 p.requires_grad_(False)
+        if self.model.para is not None:
+            self.model.para.physical_fields = bool(self.train_conf["physical_fields"])
         if stage == "para" and self.model.para is None:
             raise ValueError("the para stage trains PARA, which loftr does not have")
 
