@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--init", default=None, help="checkpoint to start from (fine-tuning)")
     s.add_argument("--physical-fields", action="store_true",
                    help="PARA's beta, B_inf and z learn from L_phys and L_photo alone: the matching loss does "
-                        "not reach them through Gamma (give it again with --resume)")
+                        "not reach them through Gamma (a resumed run keeps it)")
     s.add_argument("--resume-from", default=None, metavar="STATE",
                    help="continue a run from its training state (OUT/<model>-<preset>.state.pt, or the shipped "
                         "marvo/weights/matcher/<model>-small.state.pt) on any machine, in --out")

@@ -201,6 +201,9 @@ def test_train_command_checkpoints_logs_resumes_and_exports(tmp_path, monkeypatc
     assert train_command(model="marvo", preset="tiny", out=str(ad), steps=2, stage="para",
                          init=str(out / "marvo-tiny.pt"), seed=3, physical_fields=True) == 0
     assert load_meta(ad / "marvo-tiny.pt")["train_conf"]["physical_fields"] is True
+    # a resume without the flag keeps it: the run's fields go on learning from the physics alone
+    assert train_command(model="marvo", preset="tiny", out=str(ad), steps=3, stage="para", resume=True, seed=3) == 0
+    assert load_meta(ad / "marvo-tiny.pt")["train_conf"]["physical_fields"] is True
     with pytest.raises(MarvoError, match="loftr has no PARA"):
         train_command(model="loftr", preset="tiny", out=str(tmp_path / "p3"), steps=1, physical_fields=True)
     adapted = load_model(ad / "marvo-tiny.pt").state_dict()

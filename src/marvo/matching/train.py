@@ -224,6 +224,9 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
     if stage == "para" and model == "loftr":
         raise MarvoError("--stage para trains PARA alone, and loftr has none; use --model marvo or marvo-nophys")
 
+    if resume:  # a resumed run keeps how its fields train, whether or not the flag is given again
+        hparams = torch.load(last, map_location="cpu", weights_only=False).get("hyper_parameters", {})
+        physical_fields = physical_fields or bool(hparams.get("train_conf", {}).get("physical_fields", False))
     if physical_fields and model == "loftr":
         raise MarvoError("--physical-fields: loftr has no PARA fields; use --model marvo or marvo-nophys")
     module = MatcherTraining(conf, {"physical_fields": bool(physical_fields)}, stage=stage, max_steps=steps)
