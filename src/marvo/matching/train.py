@@ -221,14 +221,10 @@ def train_command(model="marvo", preset="small", out="runs/matcher", steps=None,
         raise MarvoError(f"{last}: nothing to resume; run without --resume first (same --out)")
     if stage in ("finetune", "para") and init is None and not resume:
         raise MarvoError(f"--stage {stage} needs --init CHECKPOINT (a pretrained model) or --resume")
-    if stage == "para" and model == "loftr":
-        raise MarvoError("--stage para trains PARA alone, and loftr has none; use --model marvo or marvo-nophys")
 
     if resume:  # a resumed run keeps how its fields train, whether or not the flag is given again
         hparams = torch.load(last, map_location="cpu", weights_only=False).get("hyper_parameters", {})
         physical_fields = physical_fields or bool(hparams.get("train_conf", {}).get("physical_fields", False))
-    if physical_fields and model == "loftr":
-        raise MarvoError("--physical-fields: loftr has no PARA fields; use --model marvo or marvo-nophys")
     module = MatcherTraining(conf, {"physical_fields": bool(physical_fields)}, stage=stage, max_steps=steps)
     init_meta = state_meta.get("init")
     # a new run loads --init; a --resume that names its --init again only records it

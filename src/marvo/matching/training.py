@@ -14,6 +14,7 @@ import numpy as np
 import torch
 from torch.utils.data import IterableDataset
 
+from marvo.errors import MarvoError
 from marvo.matching.losses import coarse_focal_loss, corrected_image, fine_l2_std_loss, photometric_loss, physics_loss
 from marvo.matching.para_loftr import PARALoFTR
 from marvo.matching.supervision import coarse_supervision, fine_supervision, warp_points
@@ -96,8 +97,10 @@ class MatcherTraining(L.LightningModule):
                 p.requires_grad_(False)
         if self.model.para is not None:
             self.model.para.physical_fields = bool(self.train_conf["physical_fields"])
-        if stage == "para" and self.model.para is None:
-            raise ValueError("the para stage trains PARA, which loftr does not have")
+        elif stage == "para":
+            raise MarvoError("--stage para trains PARA alone, and loftr has none; use --model marvo or marvo-nophys")
+        elif self.train_conf["physical_fields"]:
+            raise MarvoError("--physical-fields: loftr has no PARA fields; use --model marvo or marvo-nophys")
 
     def compute_losses(self, batch: dict[str, torch.Tensor]) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
         """All loss terms for one batch, and the model output."""
